@@ -1,0 +1,144 @@
+"""The backbone interface: what a policy plugin implements, and what it receives.
+
+A backbone is a class registered through the `register_backbones` hook (see `harness.hookspecs`). The harness makes
+one instance per worker process, calls `load()` once, then for every episode `reset(instruction, context)` and, each
+time its action queue is empty, `act(observation)`, which returns a chunk of k x 7 actions executed open loop.
+
+    class Zero(Backbone):
+        name = "zero"
+        version = "1.0"
+        summary = "the dummy action forever; must fail"
+
+        def spec(self) -> BackboneSpec:
+            return BackboneSpec(chunk_size=1, cameras=(), privileged=False)
+
+        def act(self, obs: Observation) -> np.ndarray:
+            return np.array([[0, 0, 0, 0, 0, 0, -1.0]])
+
+Conventions every backbone receives (checked once, before the first episode):
+- actions are 7-D `[dx, dy, dz, drx, dry, drz, gripper]` in [-1, 1] (OSC_POSE deltas), gripper -1 open, +1 closed;
+- images are `uint8` HxWx3 at the env's 256x256, **rotated 180 degrees** from robosuite's raw frames
+  (`[::-1, ::-1]`), as every published LIBERO checkpoint was trained;
+- `proprio` is 8-D: end-effector position (3), axis-angle of the end-effector quaternion (3), gripper qpos (2).
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from harness.params import NoParams
+
+ACTION_DIM = 7
+DUMMY_ACTION = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
+CAMERAS = ("agentview", "robot0_eye_in_hand")
+
+
+@dataclass(frozen=True)
+class BackboneSpec:
+    """What a backbone declares about itself; the harness checks it before episode one.
+
+    chunk_size: actions per query, executed open loop (OFT: 8).
+    cameras: which cameras it reads (subset of `CAMERAS`); only these are rendered for it.
+    privileged: reads simulator state a real robot would not have (object poses, the BDDL goal).
+    proprio: whether it reads the 8-D proprio vector.
+    """
+
+    chunk_size: int
+    cameras: tuple[str, ...] = ()
+    privileged: bool = False
+    proprio: bool = True
+
+    def __post_init__(self) -> None:
+        if self.chunk_size < 1:
+            raise ValueError(f"chunk_size must be >= 1, got {self.chunk_size}")
+        unknown = [c for c in self.cameras if c not in CAMERAS]
+        if unknown:
+            raise ValueError(f"unknown cameras {unknown}; LIBERO renders {list(CAMERAS)}")
+
+
+@dataclass(frozen=True)
+class EpisodeContext:
+    """Which episode this is. Stressors key their randomness on it; backbones may ignore it."""
+
+    suite: str
+    task_id: int
+    task_name: str
+    init_index: int
+    seed: int
+    arm: str
+    max_steps: int
+
+
+@dataclass
+class Observation:
+    """One observation as a backbone (or guard) sees it.
+
+    images: camera -> uint8 HxWx3, rotated 180 degrees; holds only the cameras requested, and is empty on steps
+        where nobody looks (the harness renders on demand).
+    proprio: 8-D float64, see the module docstring.
+    robot: robosuite's robot-state entries (`robot0_eef_pos`, `robot0_eef_quat` (xyzw), `robot0_gripper_qpos`,
+        `robot0_joint_pos`, ...): what a real robot also knows.
+    step: policy step (0 = the first step after the wait steps).
+    privileged: only for backbones that declare `privileged=True`: a `PrivilegedView` on the simulator.
+    """
+
+    images: dict[str, np.ndarray]
+    proprio: np.ndarray
+    robot: Mapping[str, np.ndarray]
+    step: int
+    privileged: Any = None
+
+    def replace(self, **changes: Any) -> "Observation":
+        return dataclasses.replace(self, **changes)
+
+
+class Backbone(abc.ABC):
+    """Base class of every backbone plugin. Subclasses set `name`, `version`, `summary`, optionally `Params`."""
+
+    name: ClassVar[str]
+    version: ClassVar[str]
+    summary: ClassVar[str] = ""
+    Params: ClassVar[type] = NoParams
+    # The extra to install (`pip install rcrm-harness[<extra>]`) when its imports are missing; None = always present.
+    extra: ClassVar[str | None] = None
+
+    def __init__(self, params: Any) -> None:
+        self.params = params
+
+    @classmethod
+    def available(cls) -> str | None:
+        """None when the backbone can load here, else one line saying what to install."""
+        return None
+
+    def load(self) -> None:
+        """Heavy initialisation (weights, devices); called once per worker, before any episode."""
+
+    @abc.abstractmethod
+    def spec(self) -> BackboneSpec:
+        """Declared conventions; may depend on `self.params` (a configurable chunk size, say)."""
+
+    def reset(self, instruction: str, context: EpisodeContext) -> None:
+        """Start an episode. `instruction` is exactly what this backbone is to follow (after any stress)."""
+
+    @abc.abstractmethod
+    def act(self, obs: Observation) -> np.ndarray:
+        """Return a chunk of shape (k, 7); k may be shorter than `spec().chunk_size` but not zero."""
+
+    def describe(self) -> dict[str, Any]:
+        """Facts for the manifest and records: checkpoint path and digest, device, dtype, library versions."""
+        return {}
+
+
+@dataclass
+class PrivilegedView:
+    """Simulator access for privileged backbones: the raw robosuite observation and the task's BDDL problem."""
+
+    raw_obs: Mapping[str, np.ndarray]
+    goal_state: list[list[str]]
+    env: Any = field(repr=False, default=None)

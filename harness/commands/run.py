@@ -1,0 +1,124 @@
+"""`rcrm-harness run`: paired arms, records, summary."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+from harness.config import RENDER_MODES, RunConfig, guard_name, parse_index_list, stress_conditions
+from harness.errors import UsageError
+from harness.params import split_assignments
+from harness.registry import build_registry
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run episodes (the default command)", description=__doc__)
+    p.add_argument("--suite", help="suite name or alias: spatial, object, goal, 10/long, 90, ... (see list)")
+    p.add_argument("--tasks", help="task indices, e.g. 0,3,5-9 (default: all)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--episodes", type=int, help="init states 0..N-1 per task (default: all 50)")
+    g.add_argument("--init", help="init-state indices, e.g. 40-49")
+    p.add_argument("--backbone", default="scripted", help="backbone name (default: scripted)")
+    p.add_argument("--backbone-opt", action="append", metavar="KEY=VALUE", help="backbone option (repeatable)")
+    p.add_argument("--stress", default="none", help="stressors, comma-separated (default: none)")
+    p.add_argument("--severity", help="severity 0..5, or a sweep like 1-5 (default: each stressor's default)")
+    p.add_argument("--stress-opt", action="append", metavar="STRESSOR.PARAM=VALUE", help="stressor parameter")
+    p.add_argument("--guard", default="off", help="off (unguarded arm only), on (paired arms, RCRM-Guard), or a guard name")
+    p.add_argument("--guard-opt", action="append", metavar="KEY=VALUE", help="guard option (repeatable)")
+    p.add_argument("--calibration", help="calibration file written by `rcrm-harness calibrate`")
+    p.add_argument("--seed", type=int, default=0, help="run seed: keys every stress realisation (default 0)")
+    p.add_argument("--out", help="run directory (default: results/<run-id>)")
+    p.add_argument("--resume", nargs="?", const=True, default=None, metavar="RUN_DIR",
+                   help="continue a run: skip episodes whose record exists")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count; 0 = in-process)")
+    p.add_argument("--episode-timeout", type=float, default=None, help="wall-clock seconds per episode")
+    p.add_argument("--retries", type=int, default=1, help="retries of an episode whose worker crashed (default 1)")
+    p.add_argument("--action-bounds", choices=("fail", "clip"), default="fail",
+                   help="an action outside [-1,1]: fail the episode (default) or clip it and count it")
+    p.add_argument("--render", choices=RENDER_MODES, default="on-demand",
+                   help="render only what is read (default) or every step, as the official loop does")
+    p.add_argument("--save-trajectories", action="store_true", help="write executed and proposed actions (.npz)")
+    p.add_argument("--video", type=int, default=0, metavar="N", help="MP4s of the first N episodes per arm")
+    p.add_argument("--plugin", action="append", default=[], metavar="MODULE",
+                   help="load an unpackaged plugin module (no:NAME blocks one)")
+    p.add_argument("--executor", choices=("local", "ray"), default="local")
+    p.add_argument("--address", help="Ray cluster address (with --executor ray)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(handler=main)
+
+
+def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
+    registry = build_registry(tuple(args.plugin))
+    if not args.suite:
+        raise UsageError("--suite is required (e.g. --suite spatial; `rcrm-harness list` shows all suites)")
+    suite_entry = registry.get("suite", args.suite)
+    suite = suite_entry.cls()
+    n_tasks = suite.task_count()
+    tasks = parse_index_list(args.tasks, what="tasks", upper=n_tasks) if args.tasks else list(range(n_tasks))
+    per_task = suite.init_states_per_task
+    if args.episodes is not None:
+        if not 1 <= args.episodes <= per_task:
+            raise UsageError(f"--episodes {args.episodes}: must be in 1..{per_task} (each task has {per_task} init states)")
+        inits = list(range(args.episodes))
+    elif args.init:
+        inits = parse_index_list(args.init, what="init", upper=per_task)
+    else:
+        inits = list(range(per_task))
+    if args.workers is not None and args.workers < 0:
+        raise UsageError(f"--workers {args.workers}: must be >= 0")
+    if args.retries < 0:
+        raise UsageError(f"--retries {args.retries}: must be >= 0")
+    if args.episode_timeout is not None and args.episode_timeout <= 0:
+        raise UsageError(f"--episode-timeout {args.episode_timeout}: must be > 0")
+    if args.video < 0:
+        raise UsageError(f"--video {args.video}: must be >= 0")
+    if args.address and args.executor != "ray":
+        raise UsageError("--address needs --executor ray")
+    conditions = stress_conditions(
+        args.stress, args.severity, split_assignments(args.stress_opt, flag="--stress-opt"), registry
+    )
+    config = RunConfig(
+        suite=suite_entry.name,
+        tasks=tuple(tasks),
+        inits=tuple(inits),
+        backbone=args.backbone,
+        backbone_opts=tuple(sorted(split_assignments(args.backbone_opt, flag="--backbone-opt").items())),
+        conditions=conditions,
+        guard=guard_name(args.guard, registry),
+        guard_opts=tuple(sorted(split_assignments(args.guard_opt, flag="--guard-opt").items())),
+        calibration=os.path.abspath(args.calibration) if args.calibration else None,
+        seed=args.seed,
+        workers=(os.cpu_count() or 1) if args.workers is None else args.workers,
+        episode_timeout=args.episode_timeout,
+        retries=args.retries,
+        action_bounds=args.action_bounds,
+        render=args.render,
+        save_trajectories=args.save_trajectories,
+        video=args.video,
+        plugins=tuple(args.plugin),
+        executor=args.executor,
+        address=args.address,
+    )
+    return config, registry
+
+
+def main(args: argparse.Namespace) -> int:
+    from harness.session import execute, load_resume_config
+
+    resume_dir = args.resume if isinstance(args.resume, str) else None
+    if args.resume is True and not args.out:
+        raise UsageError("--resume without a directory needs --out RUN_DIR")
+    if resume_dir and args.out and Path(resume_dir).resolve() != Path(args.out).resolve():
+        raise UsageError(f"--resume {resume_dir} and --out {args.out} name different directories")
+    out = Path(resume_dir or args.out) if (resume_dir or args.out) else None
+    if resume_dir and not args.suite:
+        import dataclasses
+
+        config, _ = load_resume_config(Path(resume_dir))
+        if args.workers is not None:
+            config = dataclasses.replace(config, workers=args.workers)
+        registry = build_registry(config.plugins)
+    else:
+        config, registry = config_from_args(args)
+    return execute(args.argv, config, registry, out, resume=args.resume is not None, progress=not args.no_progress)

@@ -1,0 +1,189 @@
+"""A run's configuration, resolved and validated before anything is written.
+
+`RunConfig` is plain data (it crosses into worker processes); `resolve()` turns the user's names and strings into
+checked extension classes and parameter objects, raising `UsageError` for anything the user must fix.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from dataclasses import dataclass, field
+from typing import Any
+
+from harness.errors import UsageError
+from harness.params import as_dict, parse_params
+from harness.registry import Entry, Registry
+from harness.rng import stable_hash
+
+GUARD_OFF = "off"
+GUARD_ON = "on"
+DEFAULT_GUARD = "rcrm"
+FALLBACK_GUARD = "identity"
+RENDER_MODES = ("on-demand", "every-step")
+_RANGE_ITEM = re.compile(r"^\s*(\d+)\s*(?:-\s*(\d+)\s*)?$")
+
+
+def parse_index_list(text: str, *, what: str, upper: int) -> list[int]:
+    """`"0,3,5-9"` -> [0, 3, 5, 6, 7, 8, 9]; every index must be in [0, upper). Order kept, duplicates refused."""
+    if text is None or not str(text).strip():
+        raise UsageError(f"--{what} is empty; give indices like 0,3,5-9")
+    out: list[int] = []
+    for part in str(text).split(","):
+        m = _RANGE_ITEM.match(part)
+        if not m:
+            raise UsageError(f"--{what} {text!r}: '{part.strip()}' is not an index or a range like 5-9")
+        lo = int(m.group(1))
+        hi = int(m.group(2)) if m.group(2) is not None else lo
+        if hi < lo:
+            raise UsageError(f"--{what} {text!r}: range {lo}-{hi} runs backwards")
+        for i in range(lo, hi + 1):
+            if i >= upper:
+                raise UsageError(f"--{what} {text!r}: index {i} is out of range (valid: 0-{upper - 1})")
+            if i in out:
+                raise UsageError(f"--{what} {text!r}: index {i} is given twice")
+            out.append(i)
+    return out
+
+
+@dataclass(frozen=True)
+class StressCondition:
+    """One stress configuration of a run: stressors with their severity and overrides (empty = no stress)."""
+
+    stressors: tuple[tuple[str, int, tuple[tuple[str, str], ...]], ...] = ()
+
+    @property
+    def stress_id(self) -> str:
+        if not self.stressors:
+            return "none"
+        label = "+".join(f"{name}@{sev}" for name, sev, _ in self.stressors)
+        overrides = [(n, o) for n, _, o in self.stressors if o]
+        return f"{label}#{stable_hash(repr(overrides), digits=6)}" if overrides else label
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    suite: str
+    tasks: tuple[int, ...]
+    inits: tuple[int, ...]
+    backbone: str = "scripted"
+    backbone_opts: tuple[tuple[str, str], ...] = ()
+    conditions: tuple[StressCondition, ...] = (StressCondition(),)
+    guard: str | None = None
+    guard_opts: tuple[tuple[str, str], ...] = ()
+    calibration: str | None = None
+    seed: int = 0
+    workers: int = 1
+    episode_timeout: float | None = None
+    retries: int = 1
+    action_bounds: str = "fail"
+    render: str = "on-demand"
+    save_trajectories: bool = False
+    video: int = 0
+    plugins: tuple[str, ...] = ()
+    executor: str = "local"
+    address: str | None = None
+
+    @property
+    def arms(self) -> tuple[str, ...]:
+        return ("unguarded",) if self.guard is None else ("unguarded", "guarded")
+
+    def as_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["conditions"] = [c.stress_id for c in self.conditions]
+        return d
+
+
+@dataclass
+class Resolved:
+    """Checked classes and parameter objects for a `RunConfig` (built in the parent and in every worker)."""
+
+    config: RunConfig
+    suite_entry: Entry
+    backbone_entry: Entry
+    backbone_params: Any
+    guard_entry: Entry | None
+    guard_params: Any
+    stress: dict[str, list[tuple[Entry, int, Any]]] = field(default_factory=dict)
+
+    def describe_stress(self, condition: StressCondition) -> list[dict[str, Any]]:
+        return [
+            {"name": e.name, "version": e.cls.version, "channel": e.cls.channel, "severity": sev,
+             "params": as_dict(p), "origin": str(e.origin)}
+            for e, sev, p in self.stress[condition.stress_id]
+        ]
+
+
+def resolve(config: RunConfig, registry: Registry) -> Resolved:
+    suite_entry = registry.get("suite", config.suite)
+    backbone_entry = registry.get("backbone", config.backbone)
+    backbone_params = parse_params(backbone_entry.cls.Params, dict(config.backbone_opts), owner=f"backbone {config.backbone}")
+    guard_entry = None
+    guard_params = None
+    if config.guard is not None:
+        guard_entry = registry.get("guard", config.guard)
+        guard_params = parse_params(guard_entry.cls.Params, dict(config.guard_opts), owner=f"guard {config.guard}")
+    elif config.guard_opts:
+        raise UsageError("--guard-opt needs a guard: add --guard on")
+    stress: dict[str, list[tuple[Entry, int, Any]]] = {}
+    for condition in config.conditions:
+        resolved = []
+        for name, severity, overrides in condition.stressors:
+            entry = registry.get("stressor", name)
+            cls = entry.cls
+            if severity not in cls.severities:
+                raise UsageError(f"--severity {severity}: must be in 0..5")
+            base = parse_params(cls.Params, cls.severities[severity], owner=name)
+            params = parse_params(cls.Params, dict(overrides), owner=name, base=base)
+            resolved.append((entry, severity, params))
+        stress[condition.stress_id] = resolved
+    return Resolved(config, suite_entry, backbone_entry, backbone_params, guard_entry, guard_params, stress)
+
+
+def guard_name(choice: str, registry: Registry) -> str | None:
+    """`--guard off|on|NAME` -> None or a registered guard name (`on` = RCRM-Guard, else identity)."""
+    if choice == GUARD_OFF:
+        return None
+    if choice == GUARD_ON:
+        return DEFAULT_GUARD if DEFAULT_GUARD in registry.entries["guard"] else FALLBACK_GUARD
+    registry.get("guard", choice)
+    return choice
+
+
+def stress_conditions(
+    names: str, severities: str | None, overrides: dict[str, str], registry: Registry
+) -> tuple[StressCondition, ...]:
+    """`--stress a,b --severity 1-5 --stress-opt a.x=1` -> one condition per severity level."""
+    parts = [n.strip() for n in (names or "none").split(",") if n.strip()]
+    if not parts or parts == ["none"]:
+        if severities is not None:
+            raise UsageError("--severity needs a stressor: add --stress NAME")
+        if overrides:
+            raise UsageError("--stress-opt needs a stressor: add --stress NAME")
+        return (StressCondition(),)
+    if "none" in parts:
+        raise UsageError("--stress none cannot be combined with other stressors")
+    entries = [registry.get("stressor", n) for n in parts]
+    per_stressor: dict[str, list[tuple[str, str]]] = {e.name: [] for e in entries}
+    for key, value in overrides.items():
+        if "." not in key:
+            raise UsageError(f"--stress-opt {key}={value}: expected STRESSOR.PARAM=VALUE")
+        owner, pname = key.split(".", 1)
+        if owner not in per_stressor:
+            raise UsageError(f"--stress-opt {key}={value}: stressor '{owner}' is not in --stress {names}")
+        per_stressor[owner].append((pname, value))
+    if severities is None:
+        levels_per = [[e.cls.default_severity] for e in entries]
+        levels = None
+    else:
+        levels = parse_index_list(severities, what="severity", upper=6)
+        levels_per = None
+    conditions = []
+    level_rows = [[lv] * len(entries) for lv in levels] if levels is not None else [[lv[0] for lv in levels_per]]
+    for row in level_rows:
+        conditions.append(
+            StressCondition(
+                tuple((e.name, sev, tuple(sorted(per_stressor[e.name]))) for e, sev in zip(entries, row))
+            )
+        )
+    return tuple(conditions)

@@ -1,0 +1,37 @@
+"""What the episode loop needs from a task environment. Suites implement it (see `suites/libero_env.py`)."""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import numpy as np
+
+from harness.backbone import Observation
+
+
+class TaskEnv(Protocol):
+    """One simulator for one task, reused across that task's episodes and arms.
+
+    `frames` on `step` names the cameras whose frames the observation returned by *this* step must carry (the next
+    query will read them); an empty tuple means nobody looks at this step's frames.
+    """
+
+    constructions: int
+
+    def prepare(self, cameras: tuple[str, ...], every_step: bool) -> None: ...
+
+    def reset(self, init_state: np.ndarray) -> None: ...
+
+    def step(self, action: np.ndarray, frames: tuple[str, ...]) -> bool: ...
+
+    def observation(self, step: int, cameras: tuple[str, ...], privileged: bool) -> Observation: ...
+
+    def sim_handle(self) -> Any: ...
+
+    def refresh(self, frames: tuple[str, ...]) -> None: ...
+
+    def state(self) -> np.ndarray: ...
+
+    def frame(self, camera: str) -> np.ndarray | None: ...
+
+    def close(self) -> None: ...

@@ -1,0 +1,218 @@
+"""One episode, exactly as OpenVLA-OFT's LIBERO evaluation runs it.
+
+1. `env.reset()`, then `set_init_state(init_states[i])` (the env is built once per task and reused);
+2. sim stressors, if any, perturb the simulator (our addition; none by default);
+3. 10 wait steps of the dummy action `[0,0,0,0,0,0,-1]`, not counted, their `done` ignored;
+4. up to `max_steps` policy steps; the policy is queried when its action queue is empty and its chunk is executed
+   open loop;
+5. success = the `done` returned by `env.step` (the AND of the BDDL goal predicates); stop at the first success.
+
+Any exception becomes an outcome with `error` set and `success=False`: a failure is data, never a gap.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+import traceback
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from harness.backbone import ACTION_DIM, DUMMY_ACTION, BackboneSpec, EpisodeContext, Observation
+from harness.env import TaskEnv
+from harness.policy import BackboneLayer, Layer, Query
+from harness.stress_layers import StressLayer
+from harness.guard.base import GuardLayer
+from stress.base import SimStressor
+
+WAIT_STEPS = 10  # OFT run_libero_eval.py: num_steps_wait = 10
+ACTION_LOW = -1.0
+ACTION_HIGH = 1.0
+BOUNDS_POLICIES = ("fail", "clip")
+
+
+class BadAction(Exception):
+    """An action that must not reach the simulator (NaN/inf, wrong shape, out of bounds under `fail`)."""
+
+
+@dataclass
+class EpisodeOutcome:
+    success: bool
+    steps: int
+    queries: int
+    backbone_queries: int
+    instruction_given: str | None
+    error: dict[str, str] | None
+    executed: np.ndarray
+    actions_digest: str
+    wall_s: float
+    backbone_s: float
+    clipped_actions: int
+    stress: list[dict[str, Any]] = field(default_factory=list)
+    guard: dict[str, Any] | None = None
+    proposals: list[tuple[int, int, np.ndarray]] = field(default_factory=list)
+
+
+def actions_digest(executed: np.ndarray) -> str:
+    """A digest of the executed actions: equal digests mean the same trajectory was commanded."""
+    arr = np.ascontiguousarray(np.asarray(executed, dtype=np.float64).reshape(-1, ACTION_DIM))
+    return hashlib.blake2b(arr.tobytes(), digest_size=16).hexdigest()
+
+
+def check_action(action: Any, bounds: str) -> tuple[np.ndarray, bool]:
+    """Return the action to send and whether it was clipped, or raise `BadAction` naming what is wrong."""
+    a = np.asarray(action, dtype=np.float64)
+    if a.shape != (ACTION_DIM,):
+        raise BadAction(f"action has shape {a.shape}; expected ({ACTION_DIM},)")
+    if not np.all(np.isfinite(a)):
+        raise BadAction(f"action is not finite: {np.array2string(a, precision=4)}")
+    outside = (a < ACTION_LOW) | (a > ACTION_HIGH)
+    if outside.any():
+        if bounds == "fail":
+            raise BadAction(
+                f"action outside [-1, 1] on axes {np.flatnonzero(outside).tolist()}: "
+                f"{np.array2string(a, precision=4)} (use --action-bounds clip to clip, as robosuite itself would)"
+            )
+        return np.clip(a, ACTION_LOW, ACTION_HIGH), True
+    return a, False
+
+
+def run_episode(
+    env: TaskEnv,
+    policy: Layer,
+    context: EpisodeContext,
+    init_state: np.ndarray,
+    instruction: str,
+    spec: BackboneSpec,
+    *,
+    sim_stressors: Sequence[SimStressor] = (),
+    extra_cameras: tuple[str, ...] = (),
+    wait_steps: int = WAIT_STEPS,
+    action_bounds: str = "fail",
+    on_frame: Callable[[int, dict[str, Any]], None] | None = None,
+    video_camera: str = "agentview",
+    render: str = "on-demand",
+) -> EpisodeOutcome:
+    """Run one episode; never raises for anything that happens inside it."""
+    started = time.perf_counter()
+    layers = policy.layers()
+    backbone_layer = layers[-1]
+    assert isinstance(backbone_layer, BackboneLayer)
+    has_guard = any(isinstance(layer, GuardLayer) for layer in layers)
+    cameras = tuple(dict.fromkeys(spec.cameras + extra_cameras))
+    every_step = render == "every-step" or on_frame is not None
+    privileged = spec.privileged
+    executed: list[np.ndarray] = []
+    steps = 0
+    queries = 0
+    clipped = 0
+    success = False
+    error: dict[str, str] | None = None
+    phase = "reset"
+
+    def frames_for(query_next: bool) -> tuple[str, ...]:
+        if every_step:
+            return cameras + ((video_camera,) if on_frame is not None and video_camera not in cameras else ())
+        return cameras if query_next else ()
+
+    def step_obs(step: int) -> Observation:
+        return env.observation(step, (), privileged)
+
+    try:
+        env.prepare(cameras=frames_for(True), every_step=every_step)
+        env.reset(init_state)
+        if sim_stressors:
+            phase = "sim-stress"
+            handle = env.sim_handle()
+            for s in sim_stressors:
+                s.begin_episode(context)
+                s.apply(handle, s.rng("sim"))
+            env.refresh(())
+        phase = "policy-reset"
+        policy.reset(instruction, context)
+        phase = "wait"
+        for i in range(wait_steps):
+            env.step(DUMMY_ACTION, frames=frames_for(i == wait_steps - 1))
+        queue: deque[np.ndarray] = deque()
+        while steps < max(context.max_steps, 0):
+            if not queue:
+                phase = "query"
+                obs = env.observation(steps, cameras, privileged)
+                chunk = policy.act(obs, Query(step=steps, number=0))
+                queries += 1
+                queue.extend(chunk)
+            elif has_guard:
+                obs = step_obs(steps)
+            phase = "step"
+            action = queue.popleft()
+            if has_guard:
+                action = policy.before_execute(action, obs)
+            action, was_clipped = check_action(action, action_bounds)
+            clipped += int(was_clipped)
+            done = env.step(action, frames=frames_for(not queue))
+            executed.append(action)
+            steps += 1
+            if on_frame is not None:
+                on_frame(steps, {"frame": env.frame(video_camera), "step": steps})
+            if has_guard:
+                policy.observe(action, step_obs(steps))
+            if done:
+                success = True
+                break
+    except Exception as exc:  # noqa: BLE001 - a failure is data: it becomes the record's error
+        success = False
+        error = {
+            "type": type(exc).__name__,
+            "message": str(exc)[:2000],
+            "phase": phase,
+            "where": _where(exc),
+        }
+    stress: list[dict[str, Any]] = []
+    guard: dict[str, Any] | None = None
+    for layer in layers:
+        if isinstance(layer, StressLayer):
+            stress.extend(layer.report())
+        elif isinstance(layer, GuardLayer):
+            guard = _safe_report(layer)
+    stress.extend(s.report() for s in sim_stressors)
+    executed_arr = np.array(executed, dtype=np.float64).reshape(-1, ACTION_DIM)
+    return EpisodeOutcome(
+        success=success,
+        steps=steps,
+        queries=queries,
+        backbone_queries=backbone_layer.queries,
+        instruction_given=backbone_layer.instruction_given,
+        error=error,
+        executed=executed_arr,
+        actions_digest=actions_digest(executed_arr),
+        wall_s=time.perf_counter() - started,
+        backbone_s=backbone_layer.backbone_seconds,
+        clipped_actions=clipped,
+        stress=stress,
+        guard=guard,
+        proposals=list(backbone_layer.proposals),
+    )
+
+
+def _safe_report(layer: GuardLayer) -> dict[str, Any]:
+    try:
+        return layer.report()
+    except Exception as exc:  # noqa: BLE001
+        return {"name": layer.guard.name, "report_error": f"{type(exc).__name__}: {exc}"}
+
+
+def _where(exc: BaseException) -> str:
+    """The innermost frame of the traceback outside the harness core: which component raised."""
+    frames = traceback.extract_tb(exc.__traceback__)
+    for frame in reversed(frames):
+        path = frame.filename.replace("\\", "/")
+        if "/harness/episode.py" in path or "/harness/policy.py" in path:
+            continue
+        return f"{path.rsplit('/', 2)[-2]}/{path.rsplit('/', 1)[-1]}:{frame.lineno} in {frame.name}"
+    if frames:
+        return f"{frames[-1].name}:{frames[-1].lineno}"
+    return ""

@@ -1,0 +1,135 @@
+"""The policy stack: backbone, stress layers and guard share one small protocol and nest like wrappers.
+
+    Guard< ActionStress< ObservationStress< InstructionStress< Backbone > > > >
+
+The episode loop talks only to the outermost layer: `reset(instruction, context)` once, `act(obs, query)` when its
+action queue is empty, `before_execute(action, obs)` and `observe(action, obs)` around each `env.step`. A layer
+that has nothing to do for a call passes it inward, so the identity guard is a pure pass-through (an A/A test).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from harness.backbone import ACTION_DIM, Backbone, EpisodeContext, Observation
+
+
+@dataclass(frozen=True)
+class Query:
+    """Where a backbone query happens: the policy step, and its number at that step (0 = the loop's own query;
+    1, 2, ... = extra queries a guard makes at the same step)."""
+
+    step: int
+    number: int = 0
+
+
+class BadChunk(Exception):
+    """A backbone returned something that is not a (k, 7) chunk."""
+
+
+class Layer:
+    """Pass-through base; subclasses override what their channel needs."""
+
+    kind = "layer"
+
+    def __init__(self, inner: "Layer | None") -> None:
+        self.inner = inner
+
+    def reset(self, instruction: str, context: EpisodeContext) -> None:
+        assert self.inner is not None
+        self.inner.reset(instruction, context)
+
+    def act(self, obs: Observation, query: Query) -> np.ndarray:
+        assert self.inner is not None
+        return self.inner.act(obs, query)
+
+    def before_execute(self, action: np.ndarray, obs: Observation) -> np.ndarray:
+        return self.inner.before_execute(action, obs) if self.inner is not None else action
+
+    def observe(self, action: np.ndarray, obs: Observation) -> None:
+        if self.inner is not None:
+            self.inner.observe(action, obs)
+
+    def layers(self) -> list["Layer"]:
+        """This layer and every layer inside it, outermost first."""
+        out: list[Layer] = []
+        layer: Layer | None = self
+        while layer is not None:
+            out.append(layer)
+            layer = layer.inner
+        return out
+
+    def label(self) -> str:
+        return type(self).__name__
+
+    def __repr__(self) -> str:
+        return f"<{self.label()}{repr(self.inner) if self.inner is not None else ''}>"
+
+
+class BackboneLayer(Layer):
+    """The innermost layer: calls the backbone, checks the chunk's shape, counts queries, keeps proposals."""
+
+    kind = "backbone"
+
+    def __init__(self, backbone: Backbone, keep_proposals: bool = False) -> None:
+        super().__init__(None)
+        self.backbone = backbone
+        self.keep_proposals = keep_proposals
+        self.instruction_given: str | None = None
+        self.queries = 0
+        self.backbone_seconds = 0.0
+        self.proposals: list[tuple[int, int, np.ndarray]] = []
+
+    def reset(self, instruction: str, context: EpisodeContext) -> None:
+        self.instruction_given = instruction
+        self.queries = 0
+        self.backbone_seconds = 0.0
+        self.proposals = []
+        self.backbone.reset(instruction, context)
+
+    def act(self, obs: Observation, query: Query) -> np.ndarray:
+        started = time.perf_counter()
+        raw = self.backbone.act(obs)
+        self.backbone_seconds += time.perf_counter() - started
+        self.queries += 1
+        chunk = as_chunk(raw, self.backbone.name)
+        if self.keep_proposals:
+            self.proposals.append((query.step, query.number, chunk.copy()))
+        return chunk
+
+    def label(self) -> str:
+        return f"Backbone {self.backbone.name}"
+
+
+def as_chunk(raw: Any, source: str) -> np.ndarray:
+    """Coerce a backbone's output to a float64 (k, 7) array or raise `BadChunk` saying what was wrong."""
+    try:
+        chunk = np.asarray(raw, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise BadChunk(f"{source} returned something that is not numeric: {exc}") from None
+    if chunk.ndim == 1 and chunk.shape[0] == ACTION_DIM:
+        chunk = chunk[None, :]
+    if chunk.ndim != 2 or chunk.shape[1] != ACTION_DIM or chunk.shape[0] < 1:
+        raise BadChunk(f"{source} returned shape {tuple(chunk.shape)}; expected (k, {ACTION_DIM}) with k >= 1")
+    chunk.setflags(write=False)
+    return chunk
+
+
+class ReportingLayer(Layer):
+    """A layer whose state goes into the episode record (stress layers, guards)."""
+
+    def report(self) -> Any:
+        return None
+
+
+def build_stack(backbone_layer: BackboneLayer, wrappers: Sequence[Callable[[Layer], Layer]]) -> Layer:
+    """Nest `wrappers` around the backbone, innermost first."""
+    layer: Layer = backbone_layer
+    for wrap in wrappers:
+        layer = wrap(layer)
+    return layer

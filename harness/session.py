@@ -1,0 +1,184 @@
+"""One `rcrm-harness run`: validate everything, prepare the run directory, execute, finalise.
+
+Nothing is written until every name, range and option has been checked; a bad input exits 2 with one line and
+leaves any existing run directory untouched.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import os
+import sys
+import warnings
+from pathlib import Path
+from typing import Any
+
+from harness.config import Resolved, RunConfig, resolve
+from harness.errors import UsageError
+from harness.gl import ensure_gl
+from harness.manifest import build_manifest, protocol_differences
+from harness.progress import Progress
+from harness.records import EpisodeRecord, RecordError, read_records, write_json_atomic
+from harness.registry import Registry
+from harness.runner import RunAborted, finalize_records, final_records, make_executor, pending, plan
+from harness.summary import summarize
+
+RESULTS_ROOT = Path("results")
+
+
+def default_run_id(config: RunConfig) -> str:
+    stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    guard = "paired" if config.guard else "unguarded"
+    stress = config.conditions[0].stress_id.split("#")[0].replace("+", "_").replace("@", "")
+    if len(config.conditions) > 1:
+        stress += "-sweep"
+    return f"{stamp}-{config.suite}-{config.backbone}-{stress}-{guard}"
+
+
+def check_backbone(resolved: Resolved) -> None:
+    cls = resolved.backbone_entry.cls
+    missing = cls.available()
+    if missing:
+        raise UsageError(f"backbone '{cls.name}' cannot load here: {missing}")
+    check = getattr(cls, "check_params", None)
+    if check is not None:
+        check(resolved.backbone_params)
+    if resolved.guard_entry is not None:
+        gcheck = getattr(resolved.guard_entry.cls, "check_params", None)
+        if gcheck is not None:
+            gcheck(resolved.guard_params, resolved.config.calibration)
+
+
+def prepare_run_dir(out: Path, resume: bool, manifest: dict[str, Any]) -> list[EpisodeRecord]:
+    """Create or reopen a run directory; returns the records already there (resume)."""
+    manifest_path = out / "manifest.json"
+    if out.exists() and any(out.iterdir()):
+        if not resume:
+            raise UsageError(
+                f"run directory {out} is not empty: resume it with --resume {out}, or choose another --out"
+            )
+        if not manifest_path.exists():
+            raise UsageError(f"{out} has no manifest.json, so it cannot be resumed; choose another --out")
+        try:
+            old = json.loads(manifest_path.read_text())
+        except json.JSONDecodeError as exc:
+            raise UsageError(f"{manifest_path} is not valid JSON ({exc.msg}); choose another --out") from None
+        diffs = protocol_differences(old.get("protocol", {}), manifest["protocol"])
+        if diffs:
+            raise UsageError(f"cannot resume {out}: the protocol differs from its manifest ({'; '.join(diffs)})")
+        try:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                existing = read_records(out / "records.jsonl")
+            for w in caught:
+                print(f"warning: {w.message}", file=sys.stderr)
+        except RecordError as exc:
+            raise UsageError(f"cannot resume: {exc}") from None
+        return existing
+    if resume and not out.exists():
+        raise UsageError(f"--resume {out}: no such run directory")
+    return []
+
+
+def load_resume_config(run_dir: Path) -> tuple[RunConfig, list[str]]:
+    """The config a run was started with, from its manifest (for `run --resume DIR` with nothing else)."""
+    from harness.config import StressCondition
+
+    path = run_dir / "manifest.json"
+    if not path.exists():
+        raise UsageError(f"--resume {run_dir}: no manifest.json there")
+    data = json.loads(path.read_text())
+    cfg = dict(data["config"])
+    cmd = data.get("command", [])[1:]
+    conds = []
+    for cond in cfg.pop("conditions_full", None) or []:
+        conds.append(StressCondition(tuple((n, s, tuple(map(tuple, o))) for n, s, o in cond)))
+    cfg.pop("conditions", None)
+    for key in ("tasks", "inits", "plugins"):
+        cfg[key] = tuple(cfg[key])
+    for key in ("backbone_opts", "guard_opts"):
+        cfg[key] = tuple(tuple(x) for x in cfg[key])
+    return RunConfig(**cfg, conditions=tuple(conds) or (StressCondition(),)), cmd
+
+
+def execute(
+    argv: list[str],
+    config: RunConfig,
+    registry: Registry,
+    out: Path | None,
+    resume: bool,
+    progress: bool = True,
+) -> int:
+    resolved = resolve(config, registry)
+    check_backbone(resolved)
+    suite = resolved.suite_entry.cls()
+    run_dir = out if out is not None else RESULTS_ROOT / default_run_id(config)
+    run_id = run_dir.name
+    manifest = build_manifest(argv, run_id, config, resolved, registry)
+    manifest["config"]["conditions_full"] = [list(c.stressors) for c in config.conditions]
+    ensure_gl()
+    existing = prepare_run_dir(run_dir, resume, manifest)
+    if resume and existing:
+        run_id = existing[0].run_id
+        manifest["run_id"] = run_id
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if not (run_dir / "manifest.json").exists():
+        write_json_atomic(run_dir / "manifest.json", manifest)
+    todo = pending(config, existing)
+    total = len(plan(config))
+    records_path = run_dir / "records.jsonl"
+    print(
+        f"rcrm-harness: {suite.name} | backbone {config.backbone} | arms {', '.join(config.arms)} | "
+        f"{len(config.conditions)} stress condition(s) | {total} episodes ({total - len(todo)} already done) "
+        f"-> {run_dir}",
+        file=sys.stderr,
+    )
+    from harness.records import RecordWriter
+
+    bar = Progress(total=len(todo), enabled=progress, arms=config.arms)
+    executor = make_executor(config, run_id, str(run_dir))
+    aborted: str | None = None
+    with RecordWriter(records_path) as writer:
+
+        def on_record(record: EpisodeRecord) -> None:
+            writer.write(record)
+            bar.update(record)
+
+        try:
+            executor.run(todo, on_record)
+        except RunAborted as exc:
+            aborted = str(exc)
+        except KeyboardInterrupt:
+            bar.close()
+            print(f"\ninterrupted: {records_path} keeps every finished episode; resume with --resume {run_dir}",
+                  file=sys.stderr)
+            return 130
+        finally:
+            bar.close()
+    records = finalize_records(config, records_path)
+    summary = summarize(final_records(records))
+    summary["run_id"] = run_id
+    summary["env_constructions"] = getattr(executor, "env_constructions", None)
+    write_json_atomic(run_dir / "summary.json", summary)
+    if executor.backbone_description:
+        manifest_now = json.loads((run_dir / "manifest.json").read_text())
+        manifest_now["backbone"]["loaded"] = executor.backbone_description
+        write_json_atomic(run_dir / "manifest.json", manifest_now)
+    if aborted:
+        print(f"error: the run could not continue: {aborted.splitlines()[0]}", file=sys.stderr)
+        return 1
+    print_summary(summary, run_dir)
+    return 0
+
+
+def print_summary(summary: dict[str, Any], run_dir: Path) -> None:
+    for stress_id, entry in summary["conditions"].items():
+        parts = []
+        for arm, c in entry["arms"].items():
+            parts.append(f"{arm} {c['successes']}/{c['episodes']}" + (f" ({c['errors']} errors)" if c["errors"] else ""))
+        line = f"stress {stress_id}: " + ", ".join(parts)
+        if "paired" in entry and entry["paired"]["difference"] is not None:
+            line += f", paired difference {entry['paired']['difference']:+.3f}"
+        print(line, file=sys.stderr)
+    print(f"records: {run_dir / 'records.jsonl'}", file=sys.stderr)

@@ -1,0 +1,229 @@
+"""What runs inside one worker: builds the extensions once, keeps one env per task warm, runs episodes.
+
+The same `EpisodeRunner` serves the local process pool and remote executors, so an episode's record does not depend
+on where it ran.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from harness.backbone import EpisodeContext
+from harness.config import Resolved, RunConfig, StressCondition, resolve
+from harness.env import TaskEnv
+from harness.episode import WAIT_STEPS, EpisodeOutcome, run_episode
+from harness.guard.base import GuardLayer
+from harness.policy import BackboneLayer, Layer
+from harness.records import EpisodeRecord
+from harness.registry import build_registry
+from harness.stress_layers import LAYER_FOR_CHANNEL
+from stress.base import SimStressor, Stressor
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One planned episode. `index` is its place in the run's plan (the final order of records.jsonl)."""
+
+    index: int
+    task_id: int
+    init_index: int
+    arm: str
+    stress_id: str
+    attempt: int = 1
+
+    @property
+    def key(self) -> tuple[int, int, str, str]:
+        return (self.task_id, self.init_index, self.stress_id, self.arm)
+
+
+def pair_key(suite: str, task_id: int, init_index: int, seed: int, stress_id: str) -> str:
+    return f"{suite}|t{task_id}|i{init_index}|s{seed}|{stress_id}"
+
+
+class EpisodeRunner:
+    """Holds a worker's backbone, guard, suite and env cache."""
+
+    def __init__(self, config: RunConfig, run_id: str, run_dir: str | None, max_envs: int = 1) -> None:
+        self.config = config
+        self.run_id = run_id
+        self.run_dir = Path(run_dir) if run_dir else None
+        self.registry = build_registry(config.plugins)
+        self.resolved: Resolved = resolve(config, self.registry)
+        self.suite = self.resolved.suite_entry.cls()
+        self.backbone = self.resolved.backbone_entry.cls(self.resolved.backbone_params)
+        self.backbone.load()
+        self.spec = self.backbone.spec()
+        self.guard = None
+        if self.resolved.guard_entry is not None:
+            self.guard = self.resolved.guard_entry.cls(self.resolved.guard_params)
+            self.guard.load(config.calibration)
+        self.max_envs = max_envs
+        self.envs: dict[int, TaskEnv] = {}
+        self.env_constructions = 0
+        self.conditions = {c.stress_id: c for c in config.conditions}
+
+    # -- envs ------------------------------------------------------------------------------------------------------
+    def env_for(self, task_id: int) -> TaskEnv:
+        env = self.envs.get(task_id)
+        if env is not None:
+            return env
+        while len(self.envs) >= self.max_envs:
+            _, old = self.envs.popitem()
+            old.close()
+        env = self.suite.make_env(task_id)
+        self.env_constructions += 1
+        self.envs[task_id] = env
+        return env
+
+    def close(self) -> None:
+        for env in self.envs.values():
+            env.close()
+        self.envs.clear()
+
+    # -- stacks ----------------------------------------------------------------------------------------------------
+    def _stressors(self, condition: StressCondition) -> list[Stressor]:
+        out = []
+        for entry, severity, params in self.resolved.stress[condition.stress_id]:
+            out.append(entry.cls(params, severity=severity, run_seed=self.config.seed))
+        return out
+
+    def _stack(self, arm: str, stressors: list[Stressor]) -> tuple[Layer, list[SimStressor]]:
+        layer: Layer = BackboneLayer(self.backbone, keep_proposals=self.config.save_trajectories)
+        by_channel: dict[str, list[Stressor]] = {}
+        for s in stressors:
+            by_channel.setdefault(s.channel, []).append(s)
+        for channel in ("instruction", "observation", "action"):
+            if by_channel.get(channel):
+                layer = LAYER_FOR_CHANNEL[channel](layer, by_channel[channel])
+        if arm == "guarded":
+            assert self.guard is not None
+            layer = GuardLayer(layer, self.guard)
+        sims = [s for s in by_channel.get("sim", []) if isinstance(s, SimStressor)]
+        return layer, sims
+
+    # -- episodes --------------------------------------------------------------------------------------------------
+    def run(self, spec: EpisodeSpec) -> EpisodeRecord:
+        cfg = self.config
+        suite = self.suite
+        task = suite.task(spec.task_id)
+        context = EpisodeContext(
+            suite=suite.name,
+            task_id=spec.task_id,
+            task_name=task.name,
+            init_index=spec.init_index,
+            seed=cfg.seed,
+            arm=spec.arm,
+            max_steps=suite.max_steps,
+        )
+        condition = self.conditions[spec.stress_id]
+        stressors = self._stressors(condition)
+        policy, sims = self._stack(spec.arm, stressors)
+        extra_cameras = tuple(
+            c for s in stressors for c in getattr(s, "cameras", ()) if s.channel == "observation"
+        )
+        started = time.perf_counter()
+        try:
+            env = self.env_for(spec.task_id)
+            init_state = suite.init_states(spec.task_id)[spec.init_index]
+        except Exception as exc:  # noqa: BLE001 - an env that cannot be built is this episode's failure
+            outcome = _failed_outcome(exc, "env", time.perf_counter() - started, task.instruction)
+        else:
+            outcome = run_episode(
+                env,
+                policy,
+                context,
+                init_state,
+                task.instruction,
+                self.spec,
+                sim_stressors=sims,
+                extra_cameras=extra_cameras,
+                action_bounds=cfg.action_bounds,
+                render=cfg.render,
+            )
+        trajectory = self._save_trajectory(spec, outcome) if cfg.save_trajectories else None
+        return self.record(spec, task.name, task.instruction, outcome, trajectory)
+
+    def record(
+        self, spec: EpisodeSpec, task_name: str, instruction: str, outcome: EpisodeOutcome, trajectory: str | None
+    ) -> EpisodeRecord:
+        cfg = self.config
+        guard = None
+        if spec.arm == "guarded" and self.guard is not None:
+            variant = getattr(self.guard.params, "variant", None)
+            guard = f"{self.guard.name}:{variant}" if variant else self.guard.name
+        return EpisodeRecord(
+            run_id=self.run_id,
+            suite=self.suite.name,
+            task_id=spec.task_id,
+            task_name=task_name,
+            instruction=instruction if outcome.instruction_given is None else outcome.instruction_given,
+            original_instruction=instruction,
+            init_index=spec.init_index,
+            seed=cfg.seed,
+            arm=spec.arm,
+            guard=guard,
+            backbone=self.backbone.name,
+            backbone_version=self.backbone.version,
+            privileged=bool(self.spec.privileged or (spec.arm == "guarded" and self.guard is not None and self.guard.privileged)),
+            stress_id=spec.stress_id,
+            success=bool(outcome.success and outcome.error is None),
+            steps=outcome.steps,
+            max_steps=self.suite.max_steps,
+            wait_steps=WAIT_STEPS,
+            policy_queries=outcome.queries,
+            backbone_queries=outcome.backbone_queries,
+            wall_s=round(outcome.wall_s, 4),
+            backbone_s=round(outcome.backbone_s, 4),
+            error=outcome.error,
+            pair_key=pair_key(self.suite.name, spec.task_id, spec.init_index, cfg.seed, spec.stress_id),
+            actions_digest=outcome.actions_digest,
+            clipped_actions=outcome.clipped_actions,
+            attempt=spec.attempt,
+            render=cfg.render,
+            stress=outcome.stress,
+            guard_report=outcome.guard,
+            trajectory=trajectory,
+        )
+
+    def _save_trajectory(self, spec: EpisodeSpec, outcome: EpisodeOutcome) -> str | None:
+        if self.run_dir is None:
+            return None
+        folder = self.run_dir / "trajectories"
+        folder.mkdir(parents=True, exist_ok=True)
+        name = f"{spec.stress_id.replace('#', '_').replace('+', '_')}_t{spec.task_id}_i{spec.init_index}_{spec.arm}.npz"
+        proposals = outcome.proposals
+        arrays: dict[str, Any] = {"executed": outcome.executed}
+        if proposals:
+            arrays["proposal_step"] = np.array([p[0] for p in proposals], dtype=np.int64)
+            arrays["proposal_number"] = np.array([p[1] for p in proposals], dtype=np.int64)
+            arrays["proposal_offsets"] = np.cumsum([0] + [len(p[2]) for p in proposals]).astype(np.int64)
+            arrays["proposals"] = np.concatenate([p[2] for p in proposals], axis=0)
+        tmp = folder / f".{name}.tmp.npz"
+        np.savez_compressed(tmp, **arrays)
+        os.replace(tmp, folder / name)
+        return f"trajectories/{name}"
+
+
+def _failed_outcome(exc: BaseException, phase: str, wall: float, instruction: str) -> EpisodeOutcome:
+    from harness.episode import actions_digest
+
+    empty = np.zeros((0, 7))
+    return EpisodeOutcome(
+        success=False,
+        steps=0,
+        queries=0,
+        backbone_queries=0,
+        instruction_given=instruction,
+        error={"type": type(exc).__name__, "message": str(exc)[:2000], "phase": phase, "where": ""},
+        executed=empty,
+        actions_digest=actions_digest(empty),
+        wall_s=wall,
+        backbone_s=0.0,
+        clipped_actions=0,
+    )

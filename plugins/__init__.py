@@ -1,0 +1,1 @@
+"""Built-in backbones: scripted (privileged expert, the default), zero, random, openvla_oft, lerobot."""

@@ -1,0 +1,52 @@
+"""Baselines that must fail: the dummy action forever, and uniform random actions."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from harness.backbone import DUMMY_ACTION, Backbone, BackboneSpec, EpisodeContext, Observation
+from harness.params import param
+from harness.rng import keyed_generator
+
+
+class Zero(Backbone):
+    name = "zero"
+    version = "1.0"
+    summary = "the LIBERO dummy action [0,0,0,0,0,0,-1] forever (no motion, gripper open); must fail"
+
+    def spec(self) -> BackboneSpec:
+        return BackboneSpec(chunk_size=1, cameras=(), privileged=False, proprio=False)
+
+    def act(self, obs: Observation) -> np.ndarray:
+        return DUMMY_ACTION[None, :].copy()
+
+
+@dataclass(frozen=True)
+class RandomParams:
+    chunk_size: int = param(8, lo=1, hi=64, help="actions per query")
+    scale: float = param(1.0, lo=0.0, hi=1.0, help="actions are uniform in [-scale, scale] (gripper: +-1)")
+
+
+class RandomActions(Backbone):
+    name = "random"
+    version = "1.0"
+    summary = "uniform random actions, seeded by (run seed, task, init state, query); must fail"
+    Params = RandomParams
+
+    def spec(self) -> BackboneSpec:
+        return BackboneSpec(chunk_size=self.params.chunk_size, cameras=(), privileged=False, proprio=False)
+
+    def reset(self, instruction: str, context: EpisodeContext) -> None:
+        self._context = context
+        self._queries = 0
+
+    def act(self, obs: Observation) -> np.ndarray:
+        ctx = self._context
+        rng = keyed_generator(ctx.seed, ctx.suite, ctx.task_id, ctx.init_index, "random-backbone", self._queries)
+        self._queries += 1
+        k = self.params.chunk_size
+        chunk = rng.uniform(-self.params.scale, self.params.scale, size=(k, 7))
+        chunk[:, 6] = np.where(rng.random(k) < 0.5, -1.0, 1.0)
+        return chunk

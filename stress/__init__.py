@@ -1,0 +1,1 @@
+"""Stressors: the channel bases (`stress.base`) and the built-in stressors."""

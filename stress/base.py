@@ -1,0 +1,162 @@
+"""Stressor base classes: one per channel, one method each.
+
+A stressor perturbs exactly one channel and knows nothing of the backbone or the guard:
+
+| channel       | base class            | method                                   | when                          |
+|---------------|-----------------------|------------------------------------------|-------------------------------|
+| `instruction` | `InstructionStressor` | `instruction(text, rng) -> str`           | once per episode, at reset    |
+| `observation` | `ObservationStressor` | `observation(obs, rng) -> Observation`    | at every backbone query       |
+| `action`      | `ActionStressor`      | `action(chunk, rng) -> chunk`             | every chunk leaving the backbone, before the guard |
+| `sim`         | `SimStressor`         | `apply(sim, rng) -> None`                 | after `set_init_state`, before the wait steps |
+
+The base owns the plumbing: `rng` is a counter-based generator keyed by (run seed, suite, task, init index,
+stressor name, step, query number), so both arms of a pair see the same draw at every (step, query) they share;
+`self.note(event, step)` counts what the stressor did, and the counts land in the episode record.
+
+Example, a complete third-party stressor:
+
+    @dataclass(frozen=True)
+    class FlipParams:
+        p: float = param(0.1, lo=0.0, hi=1.0, help="probability a gripper command is flipped")
+
+    class GripperFlip(ActionStressor):
+        name = "my-flip"
+        version = "1.0"
+        summary = "flips gripper commands"
+        Params = FlipParams
+        severities = {0: {"p": 0.0}, 1: {"p": 0.05}, 2: {"p": 0.1}, 3: {"p": 0.2}, 4: {"p": 0.3}, 5: {"p": 0.5}}
+
+        def action(self, chunk, rng):
+            flip = rng.random(len(chunk)) < self.params.p
+            out = chunk.copy()
+            out[flip, 6] *= -1
+            for i in np.flatnonzero(flip):
+                self.note("flipped", self.query.step + int(i))
+            return out
+
+Severity 0 must leave the channel untouched (the registry checks the table has levels 0..5, and tests check that
+severity 0 gives the same records as no stress at all).
+"""
+
+from __future__ import annotations
+
+import abc
+from collections import Counter
+from typing import Any, ClassVar
+
+import numpy as np
+
+from harness.backbone import EpisodeContext, Observation
+from harness.params import NoParams, as_dict
+from harness.policy import Query
+from harness.rng import keyed_generator
+
+CHANNELS = ("instruction", "observation", "action", "sim")
+SEVERITIES = range(0, 6)
+
+
+class Stressor(abc.ABC):
+    """Common base. Subclass one of the channel bases below, not this one."""
+
+    name: ClassVar[str]
+    version: ClassVar[str]
+    summary: ClassVar[str] = ""
+    channel: ClassVar[str]
+    Params: ClassVar[type] = NoParams
+    # severity -> parameter values; 0 must be the identity. Documented in `rcrm-harness list`.
+    severities: ClassVar[dict[int, dict[str, Any]]] = {}
+    default_severity: ClassVar[int] = 3
+
+    def __init__(self, params: Any, severity: int | None = None, run_seed: int = 0) -> None:
+        self.params = params
+        self.severity = severity
+        self.run_seed = run_seed
+        self.context: EpisodeContext | None = None
+        self.query = Query(step=0)
+        self._events: Counter[str] = Counter()
+        self._event_steps: dict[str, list[int]] = {}
+
+    # --- plumbing owned by the base -------------------------------------------------------------------------
+    def begin_episode(self, context: EpisodeContext) -> None:
+        """Called before each episode; resets counters and per-episode state (override `reset_state`)."""
+        self.context = context
+        self._events = Counter()
+        self._event_steps = {}
+        self.reset_state()
+
+    def reset_state(self) -> None:
+        """Per-episode state of stateful stressors (a delay line, a last action)."""
+
+    def rng(self, *extra: int | str) -> np.random.Generator:
+        """The keyed generator for this episode and `extra` (step, query number, or a label)."""
+        ctx = self.context
+        if ctx is None:
+            raise RuntimeError("begin_episode() was not called")
+        return keyed_generator(self.run_seed, ctx.suite, ctx.task_id, ctx.init_index, self.name, *extra)
+
+    def note(self, event: str, step: int | None = None) -> None:
+        """Count one thing this stressor did (and at which step), for the record."""
+        self._events[event] += 1
+        if step is not None:
+            steps = self._event_steps.setdefault(event, [])
+            if len(steps) < 1000:
+                steps.append(int(step))
+
+    def report(self) -> dict[str, Any]:
+        """The record entry: name, version, severity, resolved parameters and what it did."""
+        return {
+            "name": self.name,
+            "version": self.version,
+            "channel": self.channel,
+            "severity": self.severity,
+            "params": as_dict(self.params),
+            "events": dict(self._events),
+            "event_steps": {k: list(v) for k, v in self._event_steps.items()},
+        }
+
+    def describe(self) -> dict[str, Any]:
+        """Configuration only (no events): what the manifest and the pair key see."""
+        return {"name": self.name, "version": self.version, "severity": self.severity, "params": as_dict(self.params)}
+
+
+class InstructionStressor(Stressor):
+    channel = "instruction"
+
+    @abc.abstractmethod
+    def instruction(self, text: str, rng: np.random.Generator) -> str:
+        """Return the instruction the backbone will receive."""
+
+
+class ObservationStressor(Stressor):
+    channel = "observation"
+    # Cameras this stressor needs rendered even if the backbone does not read them (rarely: most stressors only
+    # touch what the backbone reads). Empty: touch only what is present.
+    cameras: ClassVar[tuple[str, ...]] = ()
+
+    @abc.abstractmethod
+    def observation(self, obs: Observation, rng: np.random.Generator) -> Observation:
+        """Return a perturbed copy of `obs` (never modify its arrays in place)."""
+
+
+class ActionStressor(Stressor):
+    channel = "action"
+
+    @abc.abstractmethod
+    def action(self, chunk: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Return the chunk as the action channel delivers it (a new array; `chunk` is read-only)."""
+
+
+class SimStressor(Stressor):
+    channel = "sim"
+
+    @abc.abstractmethod
+    def apply(self, sim: Any, rng: np.random.Generator) -> None:
+        """Perturb the simulator at episode start. `sim` is the suite's `SimHandle` (MuJoCo model and data)."""
+
+
+CHANNEL_BASES: dict[str, type[Stressor]] = {
+    "instruction": InstructionStressor,
+    "observation": ObservationStressor,
+    "action": ActionStressor,
+    "sim": SimStressor,
+}

@@ -1,0 +1,1 @@
+"""LIBERO suites (and LIBERO-PRO variants) as rcrm-harness suite plugins."""
