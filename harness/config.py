@@ -83,6 +83,8 @@ class RunConfig:
     plugins: tuple[str, ...] = ()
     executor: str = "local"
     address: str | None = None
+    # Overrides the suite's official budget (short horizons for wiring tests); recorded in the protocol.
+    max_steps: int | None = None
 
     @property
     def arms(self) -> tuple[str, ...]:

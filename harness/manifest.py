@@ -77,7 +77,8 @@ def protocol(config: RunConfig, resolved: Resolved, versions: dict[str, str | No
     suite = resolved.suite_entry.cls
     return {
         "suite": suite.name,
-        "max_steps": suite.max_steps,
+        "max_steps": config.max_steps if config.max_steps is not None else suite.max_steps,
+        "official_max_steps": config.max_steps is None or config.max_steps == suite.max_steps,
         "wait_steps": WAIT_STEPS,
         "tasks": list(config.tasks),
         "inits": list(config.inits),

@@ -67,6 +67,7 @@ class EpisodeRunner:
         self.envs: dict[int, TaskEnv] = {}
         self.env_constructions = 0
         self.conditions = {c.stress_id: c for c in config.conditions}
+        self.max_steps = config.max_steps if config.max_steps is not None else self.suite.max_steps
 
     # -- envs ------------------------------------------------------------------------------------------------------
     def env_for(self, task_id: int) -> TaskEnv:
@@ -119,7 +120,7 @@ class EpisodeRunner:
             init_index=spec.init_index,
             seed=cfg.seed,
             arm=spec.arm,
-            max_steps=suite.max_steps,
+            max_steps=self.max_steps,
         )
         condition = self.conditions[spec.stress_id]
         stressors = self._stressors(condition)
@@ -174,7 +175,7 @@ class EpisodeRunner:
             stress_id=spec.stress_id,
             success=bool(outcome.success and outcome.error is None),
             steps=outcome.steps,
-            max_steps=self.suite.max_steps,
+            max_steps=self.max_steps,
             wait_steps=WAIT_STEPS,
             policy_queries=outcome.queries,
             backbone_queries=outcome.backbone_queries,

@@ -27,6 +27,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--guard", default="off", help="off (unguarded arm only), on (paired arms, RCRM-Guard), or a guard name")
     p.add_argument("--guard-opt", action="append", metavar="KEY=VALUE", help="guard option (repeatable)")
     p.add_argument("--calibration", help="calibration file written by `rcrm-harness calibrate`")
+    p.add_argument("--max-steps", type=int, default=None, metavar="N",
+                   help="override the suite's official budget (short horizons for wiring tests; not comparable)")
     p.add_argument("--seed", type=int, default=0, help="run seed: keys every stress realisation (default 0)")
     p.add_argument("--out", help="run directory (default: results/<run-id>)")
     p.add_argument("--resume", nargs="?", const=True, default=None, metavar="RUN_DIR",
@@ -71,6 +73,8 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
         raise UsageError(f"--retries {args.retries}: must be >= 0")
     if args.episode_timeout is not None and args.episode_timeout <= 0:
         raise UsageError(f"--episode-timeout {args.episode_timeout}: must be > 0")
+    if args.max_steps is not None and args.max_steps < 1:
+        raise UsageError(f"--max-steps {args.max_steps}: must be >= 1")
     if args.video < 0:
         raise UsageError(f"--video {args.video}: must be >= 0")
     if args.address and args.executor != "ray":
@@ -99,6 +103,7 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
         plugins=tuple(args.plugin),
         executor=args.executor,
         address=args.address,
+        max_steps=args.max_steps,
     )
     return config, registry
 
