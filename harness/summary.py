@@ -1,72 +1,242 @@
-"""summary.json: per-arm and per-task counts, and the paired difference, computed from the final records."""
+"""summary.json: counts, intervals and paired statistics per stress condition, computed from the final records.
+
+A script reads the statistics from here without recomputing them:
+
+    conditions[stress_id]["arms"][arm]       successes, episodes, errors, success_rate, wilson, per_task, guard_cost
+    conditions[stress_id]["paired"]          pairs, both_succeed, guarded_only, unguarded_only, neither, difference,
+                                             per_task, mcnemar (with p_holm), bootstrap, non_inferiority, error
+    conditions[stress_id]["stress"]          label and severity (parsed from the stress id)
+    sweeps[label]                            [{severity, stress_id}, ...] when a run swept severities
+    stats                                    confidence, resamples, margin, bootstrap seed, Holm family
+
+A pair whose partner is missing is an error: the paired entry then carries `error` and the keys in `unpaired`,
+and no difference, interval or test (a silently smaller sample would look like a result).
+"""
 
 from __future__ import annotations
 
+import re
 from collections import defaultdict
 from typing import Any
 
 from harness.records import EpisodeRecord
+from harness.rng import keyed_generator
+from harness.stats import (
+    DEFAULT_CONFIDENCE,
+    DEFAULT_MARGIN,
+    DEFAULT_RESAMPLES,
+    align_pairs,
+    discordance,
+    holm,
+    mcnemar_exact,
+    non_inferiority,
+    paired_bootstrap,
+    wilson,
+)
+
+SCHEMA_VERSION = 1  # keys were only added since the first version; readers of version 1 keep working
+BOOTSTRAP_KEY = "rcrm-harness/summary/paired-bootstrap"
+GUARD_COST_FIELDS = ("interventions", "extra_queries", "added_latency_s")
+_STRESS_PART = re.compile(r"^(?P<name>[^@]+)@(?P<sev>\d+)$")
 
 
-def _counts(records: list[EpisodeRecord]) -> dict[str, Any]:
-    n = len(records)
-    s = sum(r.success for r in records)
-    return {
-        "episodes": n,
-        "successes": s,
-        "success_rate": (s / n) if n else None,
-        "errors": sum(r.error is not None for r in records),
-    }
+def summarize(
+    records: list[EpisodeRecord],
+    *,
+    n_resamples: int = DEFAULT_RESAMPLES,
+    confidence: float = DEFAULT_CONFIDENCE,
+    margin: float = DEFAULT_MARGIN,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Per (stress condition, arm) counts and Wilson intervals, per task; paired statistics where both arms exist.
 
-
-def summarize(records: list[EpisodeRecord]) -> dict[str, Any]:
-    """Counts per (stress condition, arm) and per task; paired difference where both arms exist."""
+    `records` are the final records (`harness.runner.final_records`). The bootstrap of each condition draws from
+    `keyed_generator(BOOTSTRAP_KEY, seed, stress_id)`, so the same records always give the same summary.
+    """
     by_condition: dict[str, list[EpisodeRecord]] = defaultdict(list)
     for r in records:
         by_condition[r.stress_id].append(r)
     conditions: dict[str, Any] = {}
     for stress_id, recs in by_condition.items():
-        arms: dict[str, Any] = {}
-        for arm in sorted({r.arm for r in recs}):
-            arm_recs = [r for r in recs if r.arm == arm]
-            per_task: dict[int, list[EpisodeRecord]] = defaultdict(list)
-            for r in arm_recs:
-                per_task[r.task_id].append(r)
-            arms[arm] = {
-                **_counts(arm_recs),
-                "per_task": {str(t): _counts(v) for t, v in sorted(per_task.items())},
-                "policy_queries_mean": _mean([r.policy_queries for r in arm_recs]),
-                "wall_s_mean": _mean([r.wall_s for r in arm_recs]),
-            }
-        entry: dict[str, Any] = {"arms": arms}
+        arms = {arm: arm_summary([r for r in recs if r.arm == arm], confidence)
+                for arm in sorted({r.arm for r in recs})}
+        entry: dict[str, Any] = {"arms": arms, "stress": parse_stress_id(stress_id)}
         if {"unguarded", "guarded"} <= set(arms):
-            entry["paired"] = paired_counts(recs)
+            rng = keyed_generator(BOOTSTRAP_KEY, seed, stress_id)
+            entry["paired"] = paired_summary(recs, rng, n_resamples=n_resamples, confidence=confidence, margin=margin)
         conditions[stress_id] = entry
-    return {"type": "summary", "schema_version": 1, "conditions": conditions}
+    family = [sid for sid, e in conditions.items() if e.get("paired", {}).get("mcnemar")]
+    for sid, p_adj in zip(family, holm([conditions[s]["paired"]["mcnemar"]["p_two_sided"] for s in family])):
+        conditions[sid]["paired"]["mcnemar"]["p_holm"] = p_adj
+    return {
+        "type": "summary",
+        "schema_version": SCHEMA_VERSION,
+        "conditions": conditions,
+        "sweeps": sweeps(conditions),
+        "stats": {
+            "confidence": confidence,
+            "n_resamples": n_resamples,
+            "margin": margin,
+            "bootstrap": f"paired, stratified by task; generator keyed by ({BOOTSTRAP_KEY!r}, {seed}, stress_id)",
+            "wilson": "Wilson score interval, no continuity correction",
+            "mcnemar": "exact binomial test on the discordant pairs",
+            "holm_family": family,
+        },
+    }
+
+
+def arm_summary(records: list[EpisodeRecord], confidence: float = DEFAULT_CONFIDENCE) -> dict[str, Any]:
+    per_task: dict[int, list[EpisodeRecord]] = defaultdict(list)
+    for r in records:
+        per_task[r.task_id].append(r)
+    out = {
+        **_counts(records, confidence),
+        "per_task": {str(t): {**_counts(v, confidence), "task_name": v[0].task_name} for t, v in sorted(per_task.items())},
+        "policy_queries_mean": _mean([r.policy_queries for r in records]),
+        "backbone_queries_mean": _mean([r.backbone_queries for r in records]),
+        "steps_mean": _mean([r.steps for r in records]),
+        "wall_s_mean": _mean([r.wall_s for r in records]),
+        "privileged": any(r.privileged for r in records),
+        "guards": sorted({r.guard for r in records if r.guard}),
+    }
+    cost = guard_cost(records)
+    if cost is not None:
+        out["guard_cost"] = cost
+    return out
+
+
+def guard_cost(records: list[EpisodeRecord]) -> dict[str, Any] | None:
+    """Interventions, extra queries and added latency from the records' guard reports (None without reports)."""
+    reports = [r.guard_report for r in records if isinstance(r.guard_report, dict)]
+    if not reports:
+        return None
+    out: dict[str, Any] = {"episodes_with_report": len(reports)}
+    for name in GUARD_COST_FIELDS:
+        values = [float(rep[name]) for rep in reports if isinstance(rep.get(name), (int, float))
+                  and not isinstance(rep.get(name), bool)]
+        out[name] = {
+            "reported": len(values),
+            "total": sum(values) if values else None,
+            "mean": _mean(values),
+            "max": max(values) if values else None,
+            "episodes_nonzero": sum(v > 0 for v in values),
+        }
+    errors = [rep["report_error"] for rep in reports if rep.get("report_error")]
+    if errors:
+        out["report_errors"] = len(errors)
+    return out
+
+
+def paired_summary(
+    records: list[EpisodeRecord],
+    rng: Any,
+    *,
+    n_resamples: int = DEFAULT_RESAMPLES,
+    confidence: float = DEFAULT_CONFIDENCE,
+    margin: float = DEFAULT_MARGIN,
+) -> dict[str, Any]:
+    """The paired entry of one condition. Raises nothing: a missing partner becomes `error` with no statistics."""
+    out = paired_counts(records)
+    if out["unpaired"] or out.get("error"):
+        return out
+    u_map = {r.pair_key: r.success for r in records if r.arm == "unguarded"}
+    g_map = {r.pair_key: r.success for r in records if r.arm == "guarded"}
+    tasks = {r.pair_key: r.task_id for r in records}
+    _keys, u, g, strata = align_pairs(u_map, g_map, tasks)
+    per_task = {}
+    for t in sorted(set(strata.tolist())):
+        mask = strata == t
+        per_task[str(t)] = discordance(u[mask], g[mask]).as_dict()
+    d = discordance(u, g)
+    boot = paired_bootstrap(u, g, strata, rng, n_resamples=n_resamples, confidence=confidence)
+    out["per_task"] = per_task
+    out["mcnemar"] = mcnemar_exact(d.guarded_only, d.unguarded_only).as_dict()
+    out["bootstrap"] = boot.as_dict()
+    out["non_inferiority"] = non_inferiority(boot, margin).as_dict()
+    g_recs = [r for r in records if r.arm == "guarded"]
+    u_recs = [r for r in records if r.arm == "unguarded"]
+    out["cost"] = {
+        "backbone_queries_per_episode": _diff(_mean([r.backbone_queries for r in g_recs]),
+                                              _mean([r.backbone_queries for r in u_recs])),
+        "wall_s_per_episode": _diff(_mean([r.wall_s for r in g_recs]), _mean([r.wall_s for r in u_recs])),
+    }
+    return out
 
 
 def paired_counts(records: list[EpisodeRecord]) -> dict[str, Any]:
-    """Pairs by pair key; a record without its partner is an error, not a dropped row."""
+    """The 2x2 table by pair key. Records without their partner are listed in `unpaired` and set `error`."""
     arms: dict[str, dict[str, EpisodeRecord]] = {"unguarded": {}, "guarded": {}}
+    duplicates = []
     for r in records:
+        if r.pair_key in arms[r.arm]:
+            duplicates.append(r.pair_key)
         arms[r.arm][r.pair_key] = r
     u, g = arms["unguarded"], arms["guarded"]
     unpaired = sorted(set(u) ^ set(g))
-    keys = sorted(set(u) & set(g))
-    both = sum(u[k].success and g[k].success for k in keys)
-    only_g = sum(g[k].success and not u[k].success for k in keys)
-    only_u = sum(u[k].success and not g[k].success for k in keys)
-    n = len(keys)
+    out: dict[str, Any] = {"unpaired": unpaired}
+    if unpaired or duplicates:
+        keys = sorted(set(u) & set(g))
+        d = discordance([u[k].success for k in keys], [g[k].success for k in keys])
+        out.update({k: v for k, v in d.as_dict().items() if k != "difference"})
+        out["difference"] = None
+        problems = []
+        if unpaired:
+            problems.append(f"{len(unpaired)} episode(s) have no partner in the other arm (first: {unpaired[0]})")
+        if duplicates:
+            problems.append(f"{len(duplicates)} pair key(s) appear twice in one arm (first: {duplicates[0]})")
+        out["error"] = "; ".join(problems) + "; resume the run to complete the pairs"
+        return out
+    keys = sorted(u)
+    d = discordance([u[k].success for k in keys], [g[k].success for k in keys])
+    out.update(d.as_dict())
+    return out
+
+
+def parse_stress_id(stress_id: str) -> dict[str, Any]:
+    """`"a@3+b@3#1f2e3d"` -> label `"a+b#1f2e3d"`, severity 3, parts [(a, 3), (b, 3)]; `"none"` -> severity None.
+
+    `severity` is the common level when every stressor of the condition has the same one (a sweep), else None.
+    """
+    if stress_id == "none":
+        return {"label": "none", "severity": None, "parts": []}
+    body, _, suffix = stress_id.partition("#")
+    parts = []
+    for piece in body.split("+"):
+        m = _STRESS_PART.match(piece)
+        if not m:
+            return {"label": stress_id, "severity": None, "parts": []}
+        parts.append([m.group("name"), int(m.group("sev"))])
+    levels = {sev for _, sev in parts}
+    label = "+".join(name for name, _ in parts) + (f"#{suffix}" if suffix else "")
+    return {"label": label, "severity": levels.pop() if len(levels) == 1 else None, "parts": parts}
+
+
+def sweeps(conditions: dict[str, Any]) -> dict[str, list[dict[str, Any]]]:
+    """Stress labels that appear at two or more severities, each with its conditions in severity order."""
+    by_label: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for sid, entry in conditions.items():
+        info = entry["stress"]
+        if info["severity"] is not None:
+            by_label[info["label"]].append({"severity": info["severity"], "stress_id": sid})
+    return {label: sorted(v, key=lambda x: x["severity"]) for label, v in by_label.items() if len(v) >= 2}
+
+
+def _counts(records: list[EpisodeRecord], confidence: float) -> dict[str, Any]:
+    n = len(records)
+    s = sum(r.success for r in records)
+    rate = wilson(s, n, confidence)
     return {
-        "pairs": n,
-        "unpaired": unpaired,
-        "both_succeed": both,
-        "guarded_only": only_g,
-        "unguarded_only": only_u,
-        "neither": n - both - only_g - only_u,
-        "difference": ((only_g - only_u) / n) if n else None,
+        "episodes": n,
+        "successes": s,
+        "success_rate": rate.rate,
+        "wilson": None if n == 0 else [rate.low, rate.high],
+        "errors": sum(r.error is not None for r in records),
     }
 
 
 def _mean(values: list[float]) -> float | None:
     return sum(values) / len(values) if values else None
+
+
+def _diff(a: float | None, b: float | None) -> float | None:
+    return None if a is None or b is None else a - b

@@ -6,7 +6,9 @@ on where it ran.
 
 from __future__ import annotations
 
+import dataclasses
 import os
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +25,7 @@ from harness.policy import BackboneLayer, Layer
 from harness.records import EpisodeRecord
 from harness.registry import build_registry
 from harness.stress_layers import LAYER_FOR_CHANNEL
+from harness.video import EpisodeVideo, video_path
 from stress.base import SimStressor, Stressor
 
 
@@ -128,6 +131,7 @@ class EpisodeRunner:
         extra_cameras = tuple(
             c for s in stressors for c in getattr(s, "cameras", ()) if s.channel == "observation"
         )
+        video = self._video(spec, policy)
         started = time.perf_counter()
         try:
             env = self.env_for(spec.task_id)
@@ -146,9 +150,35 @@ class EpisodeRunner:
                 extra_cameras=extra_cameras,
                 action_bounds=cfg.action_bounds,
                 render=cfg.render,
+                on_frame=video,
             )
+        if video is not None:
+            video.close()
+            if video.error:
+                print(f"warning: video of {spec.stress_id} t{spec.task_id} i{spec.init_index} {spec.arm} not written: "
+                      f"{video.error}", file=sys.stderr, flush=True)
         trajectory = self._save_trajectory(spec, outcome) if cfg.save_trajectories else None
-        return self.record(spec, task.name, task.instruction, outcome, trajectory)
+        record = self.record(spec, task.name, task.instruction, outcome, trajectory)
+        if video is not None and cfg.render != "every-step":
+            # A video renders both cameras at every step (the official loop): the record says so.
+            record = dataclasses.replace(record, render="every-step")
+        return record
+
+    def _video(self, spec: EpisodeSpec, policy: Layer) -> EpisodeVideo | None:
+        """The frame writer when this episode is among the first `--video N` of its (condition, arm), else None.
+
+        "First" is plan order within the condition (tasks, then init states), so it does not depend on workers."""
+        cfg = self.config
+        if not cfg.video or self.run_dir is None:
+            return None
+        rank = cfg.tasks.index(spec.task_id) * len(cfg.inits) + cfg.inits.index(spec.init_index)
+        if rank >= cfg.video:
+            return None
+        interventions = None
+        if isinstance(policy, GuardLayer):
+            interventions = lambda: policy.report().get("interventions", "?")  # noqa: E731
+        path = video_path(self.run_dir, spec.stress_id, spec.task_id, spec.init_index, spec.arm)
+        return EpisodeVideo(path, spec.arm, self.max_steps, interventions)
 
     def record(
         self, spec: EpisodeSpec, task_name: str, instruction: str, outcome: EpisodeOutcome, trajectory: str | None

@@ -1,0 +1,352 @@
+"""Paired statistics on aligned arrays: Wilson intervals, exact McNemar, a task-stratified paired bootstrap, Holm.
+
+The data shape is the API. One comparison is three aligned 1-D arrays of the same length, one entry per pair
+(one (task, init state, seed, stress) episode run in both arms):
+
+    unguarded = [1, 0, 1, ...]   # success of the unguarded arm
+    guarded   = [1, 1, 1, ...]   # success of the guarded arm, same pair at the same index
+    strata    = [0, 0, 3, ...]   # the task of the pair: the bootstrap resamples init states within each task
+
+`align_pairs` builds them from two {pair key: success} mappings and raises `UnpairedError` for a key present in one
+arm only: a missing partner is an error, never a dropped row. Every function that draws random numbers takes an
+explicit `numpy.random.Generator`; nothing touches NumPy's global stream.
+
+What comes from scipy and what is written here:
+- Wilson intervals: `scipy.stats.binomtest(...).proportion_ci(method="wilson")`.
+- Exact McNemar: `scipy.stats.binomtest` on the discordant pairs (b guarded-only successes out of b + c).
+- Bootstrap: `scipy.stats.bootstrap`, BCa and percentile from one set of resamples. It has no `strata` argument,
+  but it resamples every sample of a multi-sample statistic independently (`paired=False`), and its BCa
+  acceleration is the multi-sample jackknife of Efron & Tibshirani (1993) eq. 15.36. So each task is passed as
+  its own sample of per-pair differences (g - u): resampling a difference resamples both arms with one index, and
+  resampling each task's sample independently is exactly the stratified bootstrap. The statistic weights each
+  task's mean by its share of the pairs (fixed weights), which equals the overall mean difference on every
+  resample. A task with a single pair cannot vary under resampling (and scipy refuses one-observation samples),
+  so it enters the statistic as a constant.
+- Holm's step-down adjustment: written here (scipy has only Benjamini-Hochberg/Yekutieli).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Hashable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from scipy import stats as sps
+
+DEFAULT_CONFIDENCE = 0.95
+DEFAULT_RESAMPLES = 10_000
+DEFAULT_MARGIN = 0.02
+
+
+class UnpairedError(ValueError):
+    """A pair key present in one arm and not in the other (or twice in one arm)."""
+
+    def __init__(self, message: str, keys: Sequence[Hashable] = ()) -> None:
+        super().__init__(message)
+        self.keys = list(keys)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# One arm
+
+
+@dataclass(frozen=True)
+class Rate:
+    """A success rate with its Wilson interval (`rate`, `low`, `high` are None when n = 0)."""
+
+    successes: int
+    n: int
+    rate: float | None
+    low: float | None
+    high: float | None
+    confidence: float = DEFAULT_CONFIDENCE
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def wilson(successes: int, n: int, confidence: float = DEFAULT_CONFIDENCE) -> Rate:
+    """Success rate with the Wilson score interval (no continuity correction)."""
+    successes, n = int(successes), int(n)
+    if n < 0 or not 0 <= successes <= max(n, 0):
+        raise ValueError(f"need 0 <= successes <= n, got {successes}/{n}")
+    _check_confidence(confidence)
+    if n == 0:
+        return Rate(0, 0, None, None, None, confidence)
+    ci = sps.binomtest(successes, n).proportion_ci(confidence_level=confidence, method="wilson")
+    return Rate(successes, n, successes / n, float(ci.low), float(ci.high), confidence)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Pairs
+
+
+def align_pairs(
+    unguarded: Mapping[Hashable, bool],
+    guarded: Mapping[Hashable, bool],
+    strata: Mapping[Hashable, Hashable],
+) -> tuple[list[Hashable], np.ndarray, np.ndarray, np.ndarray]:
+    """(keys, unguarded, guarded, strata) aligned by pair key, keys sorted; `UnpairedError` names missing partners."""
+    only_u = sorted(set(unguarded) - set(guarded), key=str)
+    only_g = sorted(set(guarded) - set(unguarded), key=str)
+    if only_u or only_g:
+        parts = []
+        if only_u:
+            parts.append(f"{len(only_u)} unguarded without a guarded partner (first: {only_u[0]})")
+        if only_g:
+            parts.append(f"{len(only_g)} guarded without an unguarded partner (first: {only_g[0]})")
+        raise UnpairedError("; ".join(parts), only_u + only_g)
+    keys = sorted(unguarded, key=str)
+    missing_stratum = [k for k in keys if k not in strata]
+    if missing_stratum:
+        raise UnpairedError(f"{len(missing_stratum)} pairs have no stratum (first: {missing_stratum[0]})", missing_stratum)
+    u = np.array([bool(unguarded[k]) for k in keys], dtype=bool)
+    g = np.array([bool(guarded[k]) for k in keys], dtype=bool)
+    s = np.array([strata[k] for k in keys])
+    return keys, u, g, s
+
+
+@dataclass(frozen=True)
+class Discordance:
+    """The 2x2 table of paired outcomes."""
+
+    pairs: int
+    both_succeed: int
+    guarded_only: int
+    unguarded_only: int
+    neither: int
+
+    @property
+    def difference(self) -> float | None:
+        """Mean paired difference (guarded - unguarded) = (guarded_only - unguarded_only) / pairs."""
+        return (self.guarded_only - self.unguarded_only) / self.pairs if self.pairs else None
+
+    def as_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "difference": self.difference}
+
+
+def discordance(unguarded: Any, guarded: Any) -> Discordance:
+    u, g = _paired_bool(unguarded, guarded)
+    both = int(np.sum(u & g))
+    only_g = int(np.sum(g & ~u))
+    only_u = int(np.sum(u & ~g))
+    return Discordance(len(u), both, only_g, only_u, len(u) - both - only_g - only_u)
+
+
+@dataclass(frozen=True)
+class McNemar:
+    """Exact McNemar test: under H0 the b guarded-only successes are Binomial(b + c, 1/2)."""
+
+    guarded_only: int
+    unguarded_only: int
+    discordant: int
+    p_two_sided: float
+    p_guarded_better: float  # one-sided, H1: P(guarded only) > P(unguarded only)
+    p_guarded_worse: float  # one-sided, H1: P(guarded only) < P(unguarded only)
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def mcnemar_exact(guarded_only: int, unguarded_only: int) -> McNemar:
+    """Exact (binomial) McNemar test on the discordant counts; p = 1 when there are no discordant pairs."""
+    b, c = int(guarded_only), int(unguarded_only)
+    if b < 0 or c < 0:
+        raise ValueError(f"discordant counts must be >= 0, got {b}, {c}")
+    n = b + c
+    if n == 0:
+        return McNemar(b, c, 0, 1.0, 1.0, 1.0)
+    two = sps.binomtest(b, n, 0.5, alternative="two-sided").pvalue
+    greater = sps.binomtest(b, n, 0.5, alternative="greater").pvalue
+    less = sps.binomtest(b, n, 0.5, alternative="less").pvalue
+    return McNemar(b, c, n, float(two), float(greater), float(less))
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Paired bootstrap, stratified by task
+
+
+@dataclass(frozen=True)
+class Interval:
+    low: float
+    high: float
+
+    def as_list(self) -> list[float]:
+        return [self.low, self.high]
+
+
+@dataclass(frozen=True)
+class PairedBootstrap:
+    """Bootstrap of the mean paired difference (guarded - unguarded), resampled within strata.
+
+    `bca` is None when BCa is undefined (the observed difference lies outside the bootstrap distribution's
+    interior, e.g. a single discordant pair); `method` is "bootstrap", or "degenerate" when no resample can
+    differ from the data (every stratum's differences constant), in which case both intervals are the point.
+    """
+
+    difference: float
+    percentile: Interval
+    bca: Interval | None
+    confidence: float
+    n_resamples: int
+    pairs: int
+    strata: int
+    method: str
+
+    @property
+    def preferred(self) -> Interval:
+        """BCa where defined, else percentile: the interval that verdicts use."""
+        return self.bca if self.bca is not None else self.percentile
+
+    @property
+    def preferred_name(self) -> str:
+        if self.method == "degenerate":
+            return "degenerate"
+        return "BCa" if self.bca is not None else "percentile"
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "difference": self.difference,
+            "percentile": self.percentile.as_list(),
+            "bca": None if self.bca is None else self.bca.as_list(),
+            "interval": self.preferred.as_list(),
+            "interval_method": self.preferred_name,
+            "confidence": self.confidence,
+            "n_resamples": self.n_resamples,
+            "pairs": self.pairs,
+            "strata": self.strata,
+            "method": self.method,
+        }
+
+
+def stratified_samples(unguarded: Any, guarded: Any, strata: Any) -> tuple[list[np.ndarray], list[Hashable]]:
+    """Per-stratum arrays of paired differences (g - u), strata in sorted order."""
+    u, g = _paired_bool(unguarded, guarded)
+    s = np.asarray(strata)
+    if s.shape != u.shape:
+        raise ValueError(f"strata has shape {s.shape}; the arms have {u.shape}")
+    diff = g.astype(np.float64) - u.astype(np.float64)
+    labels = sorted(set(s.tolist()), key=str)
+    return [diff[s == label] for label in labels], labels
+
+
+def paired_bootstrap(
+    unguarded: Any,
+    guarded: Any,
+    strata: Any,
+    rng: np.random.Generator,
+    *,
+    n_resamples: int = DEFAULT_RESAMPLES,
+    confidence: float = DEFAULT_CONFIDENCE,
+) -> PairedBootstrap:
+    """Percentile and BCa intervals for mean(guarded - unguarded), resampling pairs within each stratum."""
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    if n_resamples < 1:
+        raise ValueError(f"n_resamples must be >= 1, got {n_resamples}")
+    _check_confidence(confidence)
+    samples, _labels = stratified_samples(unguarded, guarded, strata)
+    total = sum(len(x) for x in samples)
+    if total == 0:
+        raise ValueError("no pairs")
+    weights = [len(x) / total for x in samples]
+    varying = [(w, x) for w, x in zip(weights, samples) if len(x) >= 2]
+    constant = sum(w * float(x.mean()) for w, x in zip(weights, samples) if len(x) < 2)
+    theta = sum(w * float(x.mean()) for w, x in zip(weights, samples))
+    if all(np.all(x == x[0]) for _, x in varying):
+        point = Interval(theta, theta)
+        return PairedBootstrap(theta, point, point, confidence, n_resamples, total, len(samples), "degenerate")
+    ws = [w for w, _ in varying]
+
+    def statistic(*xs: np.ndarray, axis: int = -1) -> np.ndarray:
+        return constant + sum(w * np.mean(x, axis=axis) for w, x in zip(ws, xs))
+
+    data = tuple(x for _, x in varying)
+    with warnings.catch_warnings():
+        # BCa is NaN (with a warning) when the observed value sits at the edge of the bootstrap distribution;
+        # that case is reported as `bca=None`, so the warning adds nothing.
+        warnings.simplefilter("ignore", category=sps.DegenerateDataWarning)
+        warnings.simplefilter("ignore", category=RuntimeWarning)
+        bca = sps.bootstrap(data, statistic, n_resamples=n_resamples, vectorized=True, paired=False,
+                            confidence_level=confidence, method="BCa", rng=rng)
+        pct = sps.bootstrap(data, statistic, n_resamples=0, vectorized=True, paired=False,
+                            confidence_level=confidence, method="percentile", bootstrap_result=bca, rng=rng)
+    b_lo, b_hi = float(bca.confidence_interval.low), float(bca.confidence_interval.high)
+    bca_interval = Interval(b_lo, b_hi) if math.isfinite(b_lo) and math.isfinite(b_hi) else None
+    pct_interval = Interval(float(pct.confidence_interval.low), float(pct.confidence_interval.high))
+    return PairedBootstrap(theta, pct_interval, bca_interval, confidence, n_resamples, total, len(samples), "bootstrap")
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Several comparisons, and the non-regression verdict
+
+
+def holm(pvalues: Sequence[float]) -> list[float]:
+    """Holm's step-down adjusted p values, in the input order (controls the family-wise error rate)."""
+    p = np.asarray(pvalues, dtype=np.float64)
+    if p.ndim != 1:
+        raise ValueError("pvalues must be one-dimensional")
+    if np.any(~np.isfinite(p)) or np.any((p < 0) | (p > 1)):
+        raise ValueError(f"p values must be in [0, 1], got {p.tolist()}")
+    m = len(p)
+    if m == 0:
+        return []
+    order = np.argsort(p, kind="stable")
+    scaled = (m - np.arange(m)) * p[order]
+    adjusted_sorted = np.minimum(1.0, np.maximum.accumulate(scaled))
+    out = np.empty(m)
+    out[order] = adjusted_sorted
+    return out.tolist()
+
+
+@dataclass(frozen=True)
+class NonInferiority:
+    """Passes when the lower bound of the paired interval of (guarded - unguarded) is above -margin."""
+
+    passes: bool
+    margin: float
+    lower: float
+    upper: float
+    difference: float
+    interval_method: str
+    confidence: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def non_inferiority(boot: PairedBootstrap, margin: float = DEFAULT_MARGIN) -> NonInferiority:
+    """The clean-case gate: lower bound of the preferred (BCa, else percentile) interval > -margin.
+
+    A two-sided 95% interval's lower bound is a one-sided 97.5% bound, the usual convention for non-inferiority.
+    """
+    if not margin >= 0 or not math.isfinite(margin):
+        raise ValueError(f"margin must be a finite number >= 0, got {margin}")
+    iv = boot.preferred
+    return NonInferiority(iv.low > -margin, margin, iv.low, iv.high, boot.difference, boot.preferred_name,
+                          boot.confidence)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# helpers
+
+
+def _paired_bool(unguarded: Any, guarded: Any) -> tuple[np.ndarray, np.ndarray]:
+    u = np.asarray(unguarded)
+    g = np.asarray(guarded)
+    if u.ndim != 1 or g.ndim != 1:
+        raise ValueError("arms must be one-dimensional arrays")
+    if u.shape != g.shape:
+        raise UnpairedError(f"arms differ in length ({len(u)} unguarded, {len(g)} guarded): every pair needs both")
+    for name, arr in (("unguarded", u), ("guarded", g)):
+        if arr.size and not np.all((arr == 0) | (arr == 1)):
+            raise ValueError(f"{name} must hold successes as 0/1 or booleans")
+    return u.astype(bool), g.astype(bool)
+
+
+def _check_confidence(confidence: float) -> None:
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")

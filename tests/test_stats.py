@@ -1,0 +1,278 @@
+"""Known answers for every statistic in harness.stats, statsmodels/scipy references where they implement the same
+thing, an independent BCa, seed behaviour, and a coverage simulation of the stratified paired bootstrap."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.special import ndtr, ndtri
+from statsmodels.stats.multitest import multipletests
+from statsmodels.stats.contingency_tables import mcnemar as sm_mcnemar
+from statsmodels.stats.proportion import proportion_confint
+
+from harness.stats import (
+    Interval,
+    PairedBootstrap,
+    UnpairedError,
+    align_pairs,
+    discordance,
+    holm,
+    mcnemar_exact,
+    non_inferiority,
+    paired_bootstrap,
+    wilson,
+)
+
+Z = 1.959963984540054
+
+
+# -- Wilson -------------------------------------------------------------------------------------------------------
+
+
+def test_wilson_hand_computed():
+    # 5/10: centre (0.5 + z^2/20) / (1 + z^2/10) = 0.5; half-width z/(1+z^2/10) * sqrt(0.025 + z^2/400)
+    r = wilson(5, 10)
+    half = Z / (1 + Z**2 / 10) * math.sqrt(0.025 + Z**2 / 400)
+    assert r.rate == 0.5
+    assert r.low == pytest.approx(0.5 - half, abs=1e-12) and r.high == pytest.approx(0.5 + half, abs=1e-12)
+    assert (round(r.low, 4), round(r.high, 4)) == (0.2366, 0.7634)
+    # 0/n: the lower bound is 0 and the upper z^2 / (n + z^2)
+    zero = wilson(0, 1)
+    assert zero.low == pytest.approx(0.0, abs=1e-12) and zero.high == pytest.approx(Z**2 / (1 + Z**2), rel=1e-9)
+
+
+@pytest.mark.parametrize("k,n", [(0, 1), (1, 1), (0, 50), (3, 50), (25, 50), (49, 50), (50, 50), (7, 13), (100, 500)])
+def test_wilson_matches_statsmodels(k, n):
+    lo, hi = proportion_confint(k, n, alpha=0.05, method="wilson")
+    r = wilson(k, n)
+    assert r.low == pytest.approx(lo, abs=1e-10) and r.high == pytest.approx(hi, abs=1e-10)
+
+
+def test_wilson_edge_cases():
+    assert wilson(0, 0).rate is None and wilson(0, 0).low is None
+    with pytest.raises(ValueError):
+        wilson(3, 2)
+    with pytest.raises(ValueError):
+        wilson(1, 2, confidence=1.0)
+
+
+# -- discordance and McNemar --------------------------------------------------------------------------------------
+
+
+def test_discordance_counts():
+    u = [1, 1, 0, 0, 1, 0, 0]
+    g = [1, 0, 1, 0, 1, 1, 0]
+    d = discordance(u, g)
+    assert (d.pairs, d.both_succeed, d.guarded_only, d.unguarded_only, d.neither) == (7, 2, 2, 1, 2)
+    assert d.difference == pytest.approx((2 - 1) / 7)
+    with pytest.raises(UnpairedError):
+        discordance([1, 0], [1])
+    with pytest.raises(ValueError):
+        discordance([2, 0], [1, 0])
+
+
+def test_mcnemar_hand_computed():
+    # b = 0 guarded-only, c = 5 unguarded-only: P(X <= 0 | n=5) = 1/32
+    m = mcnemar_exact(0, 5)
+    assert m.p_two_sided == pytest.approx(2 / 32)
+    assert m.p_guarded_worse == pytest.approx(1 / 32)
+    assert m.p_guarded_better == pytest.approx(1.0)
+    # b = 3, c = 1: P(X >= 3 | n=4) = 5/16; two-sided doubles the smaller tail
+    m = mcnemar_exact(3, 1)
+    assert m.p_guarded_better == pytest.approx(5 / 16)
+    assert m.p_two_sided == pytest.approx(10 / 16)
+    assert m.p_guarded_worse == pytest.approx(15 / 16)
+    none = mcnemar_exact(0, 0)
+    assert (none.discordant, none.p_two_sided) == (0, 1.0)
+
+
+@pytest.mark.parametrize("b,c", [(0, 1), (1, 0), (3, 9), (12, 4), (10, 10), (0, 17), (40, 25)])
+def test_mcnemar_matches_statsmodels(b, c):
+    table = np.array([[30, c], [b, 11]])  # rows: unguarded success/failure; columns: guarded success/failure
+    ref = sm_mcnemar(table, exact=True)
+    assert mcnemar_exact(b, c).p_two_sided == pytest.approx(ref.pvalue, rel=1e-10)
+
+
+# -- Holm ---------------------------------------------------------------------------------------------------------
+
+
+def test_holm_hand_computed():
+    # sorted 0.01, 0.03, 0.04 -> 3*0.01, max(0.03, 2*0.03), max(0.06, 1*0.04)
+    assert holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
+    assert holm([0.5, 0.9]) == pytest.approx([1.0, 1.0])
+    assert holm([]) == []
+    with pytest.raises(ValueError):
+        holm([0.2, 1.5])
+
+
+def test_holm_matches_statsmodels():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        p = rng.random(int(rng.integers(1, 12))) ** 3
+        assert holm(p) == pytest.approx(list(multipletests(p, method="holm")[1]), abs=1e-12)
+
+
+# -- pairing ------------------------------------------------------------------------------------------------------
+
+
+def test_align_pairs_refuses_a_missing_partner():
+    u = {"a": True, "b": False, "c": True}
+    g = {"a": True, "b": True}
+    with pytest.raises(UnpairedError, match="1 unguarded without a guarded partner") as info:
+        align_pairs(u, g, {"a": 0, "b": 0, "c": 1})
+    assert info.value.keys == ["c"]
+    keys, ua, ga, s = align_pairs({"b": False, "a": True}, {"a": False, "b": True}, {"a": 0, "b": 1})
+    assert keys == ["a", "b"] and ua.tolist() == [True, False] and ga.tolist() == [False, True]
+    assert s.tolist() == [0, 1]
+
+
+# -- bootstrap ----------------------------------------------------------------------------------------------------
+
+
+def test_bootstrap_degenerate_and_rng_required():
+    u = np.array([1, 0, 1, 0])
+    r = paired_bootstrap(u, u, [0, 0, 1, 1], np.random.default_rng(0))
+    assert r.method == "degenerate" and r.percentile == Interval(0.0, 0.0) and r.difference == 0.0
+    with pytest.raises(TypeError):
+        paired_bootstrap(u, u, [0, 0, 1, 1], 0)  # type: ignore[arg-type]
+    with pytest.raises(UnpairedError):
+        paired_bootstrap(u, u[:3], [0, 0, 1, 1], np.random.default_rng(0))
+
+
+def test_bootstrap_enumerable_case():
+    # One task, differences (0, 1): resampled means are 0, 0.5, 1 with probabilities 1/4, 1/2, 1/4, so the
+    # 95% percentile interval is [0, 1].
+    r = paired_bootstrap([0, 0], [0, 1], [7, 7], np.random.default_rng(1), n_resamples=4000)
+    assert r.difference == 0.5
+    assert (r.percentile.low, r.percentile.high) == (0.0, 1.0)
+
+
+def test_bootstrap_is_stratified():
+    # Task 0 differences (+1, 0), task 1 (-1, 0). Resampled within tasks, the mean is 0.5*m0 + 0.5*m1 with m0 in
+    # {0, .5, 1} and m1 in {-1, -.5, 0}: never outside [-0.5, 0.5]. Resampling across tasks could reach +-1.
+    u = [0, 0, 1, 0]
+    g = [1, 0, 0, 0]
+    r = paired_bootstrap(u, g, [0, 0, 1, 1], np.random.default_rng(2), n_resamples=20000)
+    assert r.percentile.low == -0.5 and r.percentile.high == 0.5
+    assert r.strata == 2 and r.pairs == 4
+
+
+def test_singleton_task_is_a_constant():
+    # Task 9 has one pair (difference +1): it cannot vary under resampling and shifts the statistic by 1/5.
+    u = [0, 0, 1, 1, 0]
+    g = [1, 0, 1, 0, 1]
+    s = [0, 0, 1, 1, 9]
+    r = paired_bootstrap(u, g, s, np.random.default_rng(4), n_resamples=5000)
+    assert r.difference == pytest.approx(1 / 5)  # differences +1, 0, 0, -1, +1
+    # task 0: (+1, 0), task 1: (0, -1), each with weight 2/5: the range is 1/5 + 2/5*[0,1] + 2/5*[-1,0]
+    assert r.percentile.low >= 1 / 5 - 2 / 5 - 1e-12 and r.percentile.high <= 1 / 5 + 2 / 5 + 1e-12
+
+
+def _reference_bca(diffs_by_task: list[np.ndarray], rng: np.random.Generator, B: int, conf: float = 0.95):
+    """An independent stratified BCa (Efron & Tibshirani 1993, 14.3 and 15.36), written from the book."""
+    n = np.array([len(x) for x in diffs_by_task])
+    w = n / n.sum()
+    theta = float(sum(wi * x.mean() for wi, x in zip(w, diffs_by_task)))
+    boots = np.zeros(B)
+    for wi, x in zip(w, diffs_by_task):
+        idx = rng.integers(0, len(x), size=(B, len(x)))
+        boots += wi * x[idx].mean(axis=1)
+    z0 = ndtri(((boots < theta).sum() + (boots <= theta).sum()) / (2 * B))
+    num = den = 0.0
+    for j, x in enumerate(diffs_by_task):
+        jack = np.array([theta - w[j] * x.mean() + w[j] * np.delete(x, i).mean() for i in range(len(x))])
+        u = (len(x) - 1) * (jack.mean() - jack)
+        num += (u**3).sum() / len(x) ** 3
+        den += (u**2).sum() / len(x) ** 2
+    a = num / (6 * den**1.5)
+    za = ndtri((1 - conf) / 2)
+    lo_q = ndtr(z0 + (z0 + za) / (1 - a * (z0 + za)))
+    hi_q = ndtr(z0 + (z0 - za) / (1 - a * (z0 - za)))
+    return theta, np.quantile(boots, [(1 - conf) / 2, (1 + conf) / 2]), np.quantile(boots, [lo_q, hi_q])
+
+
+def test_bootstrap_matches_an_independent_stratified_bca():
+    rng = np.random.default_rng(11)
+    tasks = np.repeat(np.arange(4), 30)
+    u = rng.random(120) < np.array([0.3, 0.5, 0.7, 0.9])[tasks]
+    g = np.where(u, rng.random(120) > 0.1, rng.random(120) < 0.35)
+    ours = paired_bootstrap(u, g, tasks, np.random.default_rng(5), n_resamples=20000)
+    diffs = [g[tasks == t].astype(float) - u[tasks == t].astype(float) for t in range(4)]
+    theta, pct, bca = _reference_bca(diffs, np.random.default_rng(6), 20000)
+    assert ours.difference == pytest.approx(theta)
+    # Different random streams: the endpoints agree to Monte Carlo error (~0.005 here), not exactly.
+    assert ours.percentile.low == pytest.approx(pct[0], abs=0.012)
+    assert ours.percentile.high == pytest.approx(pct[1], abs=0.012)
+    assert ours.bca is not None
+    assert ours.bca.low == pytest.approx(bca[0], abs=0.012)
+    assert ours.bca.high == pytest.approx(bca[1], abs=0.012)
+
+
+def test_one_seed_repeats_two_seeds_differ():
+    rng = np.random.default_rng(8)
+    tasks = np.repeat(np.arange(5), 40)
+    u = rng.random(200) < 0.6
+    g = np.where(u, rng.random(200) > 0.15, rng.random(200) < 0.3)
+    a = paired_bootstrap(u, g, tasks, np.random.default_rng(123), n_resamples=2000)
+    b = paired_bootstrap(u, g, tasks, np.random.default_rng(123), n_resamples=2000)
+    c = paired_bootstrap(u, g, tasks, np.random.default_rng(124), n_resamples=2000)
+    assert a == b
+    assert (a.bca, a.percentile) != (c.bca, c.percentile)
+    assert a.difference == c.difference
+
+
+def test_bootstrap_does_not_touch_the_global_stream():
+    np.random.seed(99)
+    before = np.random.random()
+    np.random.seed(99)
+    paired_bootstrap([0, 1, 0, 1], [1, 1, 0, 0], [0, 0, 1, 1], np.random.default_rng(0), n_resamples=500)
+    assert np.random.random() == before
+
+
+def test_coverage_near_nominal():
+    """Coverage simulation: 5 tasks x 50 init states (LIBERO's shape), paired Bernoulli outcomes with a known
+    effect: unguarded ~ Bernoulli(p_task); the guard rescues a failure with probability 0.30 and breaks a success
+    with probability 0.10, so the true difference is mean_t(0.30 (1 - p_t) - 0.10 p_t) = +6.8 points.
+
+    1,000 simulated runs, 2,000 resamples each. The nominal level is 0.95; the tolerance is +-0.03 (the Monte Carlo
+    standard error of a coverage estimate from 1,000 runs is 0.007, and the bootstrap is known to undercover
+    slightly at small samples). With this seed: 0.945 BCa, 0.947 percentile. A bootstrap that resampled the two
+    arms with independent indices (pairs broken) covers 0.994 here and fails. Takes 10-25 s.
+    """
+    rng = np.random.default_rng(20261213)
+    p = np.array([0.3, 0.5, 0.6, 0.7, 0.8])
+    true = float(np.mean(0.30 * (1 - p) - 0.10 * p))
+    tasks = np.repeat(np.arange(5), 50)
+    sims = 1000
+    hit_bca = hit_pct = 0
+    for _ in range(sims):
+        u = rng.random(250) < p[tasks]
+        r = rng.random(250)
+        g = np.where(u, r >= 0.10, r < 0.30)
+        res = paired_bootstrap(u, g, tasks, rng, n_resamples=2000)
+        assert res.bca is not None
+        hit_bca += res.bca.low <= true <= res.bca.high
+        hit_pct += res.percentile.low <= true <= res.percentile.high
+    assert abs(hit_bca / sims - 0.95) <= 0.03, hit_bca / sims
+    assert abs(hit_pct / sims - 0.95) <= 0.03, hit_pct / sims
+
+
+# -- non-inferiority ----------------------------------------------------------------------------------------------
+
+
+def _boot(lo: float, hi: float, method: str = "bootstrap", bca: bool = True) -> PairedBootstrap:
+    iv = Interval(lo, hi)
+    return PairedBootstrap((lo + hi) / 2, Interval(lo - 0.01, hi + 0.01), iv if bca else None, 0.95, 1000, 100, 5,
+                           method)
+
+
+def test_non_inferiority():
+    assert non_inferiority(_boot(-0.015, 0.03), 0.02).passes
+    assert not non_inferiority(_boot(-0.025, 0.03), 0.02).passes
+    assert not non_inferiority(_boot(-0.02, 0.03), 0.02).passes  # "above -margin" is strict
+    ni = non_inferiority(_boot(-0.015, 0.03, bca=False), 0.02)  # percentile when BCa is undefined
+    assert ni.interval_method == "percentile" and ni.lower == pytest.approx(-0.025) and not ni.passes
+    with pytest.raises(ValueError):
+        non_inferiority(_boot(0, 0), -0.1)
