@@ -1,7 +1,20 @@
-"""One LIBERO task environment, built exactly as OpenVLA-OFT's evaluation builds it, behind `harness.env.TaskEnv`."""
+"""One LIBERO task environment, built exactly as OpenVLA-OFT's evaluation builds it, behind `harness.env.TaskEnv`.
+
+Two things make it fast without changing a single bit of what a backbone receives (see `tests/test_render.py`):
+- cameras are rendered on demand (`suites.lazy_cameras`): only the cameras someone will read, only at the steps
+  whose observation is read, at the very simulator substep robosuite renders at;
+- the reset is the official hard reset without the model recompilation and GL context rebuild
+  (`suites.libero_reset.fast_reset`), with every model field restored from a snapshot so sim stressors' edits end
+  with their episode, and with NumPy's global generator put where the official loop would have it for this init
+  state (LIBERO draws fixture placements from it at every reset).
+
+`prepare(every_step=True)` (`--render every-step`, videos) switches back to robosuite's own sensors, which render
+both cameras at every sample; `reset_mode="hard"` uses robosuite's own reset. Both exist for audits.
+"""
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -9,9 +22,20 @@ import numpy as np
 
 from harness.backbone import CAMERAS, Observation, PrivilegedView
 from harness.proprio import proprio_from_robot
+from suites.lazy_cameras import OnDemandCameras
+from suites.libero_reset import (
+    RESET_MODES,
+    OfficialRngCursor,
+    construct,
+    fast_reset,
+    official_reset,
+    state_key,
+    unknown_state_seed,
+)
 
 CAMERA_SIZE = 256  # OFT: OffScreenRenderEnv(camera_heights=256, camera_widths=256)
 ENV_SEED = 0  # OFT calls env.seed(0) once per env (it only seeds NumPy's global generator)
+RESET_ENV = "RCRM_HARNESS_RESET"  # "hard" forces robosuite's own reset (audits)
 ROBOT_KEYS = (
     "robot0_eef_pos",
     "robot0_eef_quat",
@@ -24,7 +48,11 @@ ROBOT_KEYS = (
 
 @dataclass
 class SimHandle:
-    """What a sim stressor may touch: robosuite's env and MuJoCo's model and data."""
+    """What a sim stressor may touch: robosuite's env and MuJoCo's model and data.
+
+    Edits to the model last until the end of the episode: the next reset restores every model field (a hard reset
+    follows an edit of textures or meshes, which live in the GL context too).
+    """
 
     env: Any
     model: Any  # mujoco.MjModel
@@ -36,52 +64,84 @@ class SimHandle:
 
 
 class LiberoTaskEnv:
-    """`OffScreenRenderEnv` for one BDDL task, reused across that task's episodes.
+    """`OffScreenRenderEnv` for one BDDL task, reused across that task's init states and both arms."""
 
-    Camera observables are switched off for whole episodes in which nobody reads a frame; robosuite's physics does
-    not depend on rendering, so a privileged or blind backbone gets the same trajectory without paying ~94% of the
-    step cost for frames nobody looks at.
-    """
-
-    def __init__(self, bddl_file: str, camera_size: int = CAMERA_SIZE) -> None:
-        from libero.libero.envs import OffScreenRenderEnv
-
-        self._env = OffScreenRenderEnv(
-            bddl_file_name=bddl_file, camera_heights=camera_size, camera_widths=camera_size
-        )
+    def __init__(
+        self,
+        bddl_file: str,
+        camera_size: int = CAMERA_SIZE,
+        init_states: np.ndarray | None = None,
+        reset_mode: str | None = None,
+    ) -> None:
+        reset_mode = reset_mode or os.environ.get(RESET_ENV) or "fast"
+        if reset_mode not in RESET_MODES:
+            raise ValueError(f"reset_mode {reset_mode!r}: expected one of {RESET_MODES}")
+        self.reset_mode = reset_mode
+        self._env, self._pristine, self._xml = construct(bddl_file, camera_size)
         self._env.seed(ENV_SEED)
         self.constructions = 1
+        self.hard_resets = 0  # official resets done (reset_mode="hard", or a fallback from the fast one)
+        self.fast_resets = 0
+        self.last_fallback = ""
         self.camera_size = camera_size
-        self._cameras_on = True
+        self.cameras = OnDemandCameras(self._env.env, CAMERAS, camera_size)
+        self.cameras.install()
+        self._rng = OfficialRngCursor(ENV_SEED)
+        self._index = {} if init_states is None else {state_key(s): i for i, s in enumerate(init_states)}
         self._obs: dict[str, Any] = {}
         self.goal_state = [list(map(str, g)) for g in self._env.env.parsed_problem["goal_state"]]
 
     # -- camera control ------------------------------------------------------------------------------------------
-    def set_cameras(self, on: bool) -> None:
-        """Render both cameras at every step (official) or none; applies from the next reset."""
-        if on == self._cameras_on:
-            return
-        for cam in CAMERAS:
-            self._env.env.modify_observable(f"{cam}_image", "enabled", on)
-        self._cameras_on = on
-
     def prepare(self, cameras: tuple[str, ...], every_step: bool) -> None:
-        """Called before each episode with the cameras anyone will read in it."""
-        self.set_cameras(bool(cameras) or every_step)
+        """Called before each episode: `every_step` renders every camera at every sample, as the official loop."""
+        if every_step != self.cameras.official:
+            self.cameras.official = every_step
+            self.cameras.install()
 
     @property
     def cameras_on(self) -> bool:
-        return self._cameras_on
+        return self.cameras.official
+
+    @property
+    def renders(self) -> int:
+        return self.cameras.renders
+
+    # -- reset -----------------------------------------------------------------------------------------------------
+    def _reset_scene(self) -> None:
+        """One reset (fast when it can be exact, else official), leaving camera sensors installed."""
+        if self.reset_mode == "fast":
+            obs, why = fast_reset(self._env, self._pristine, self._xml, self.cameras.install)
+            if obs is not None:
+                self.fast_resets += 1
+                return
+            self.last_fallback = why
+        self._pristine.fingerprints = None  # a fresh model: nothing to compare against
+        official_reset(self._env)
+        self.hard_resets += 1
+        self.cameras.install()
+
+    def reset(self, init_state: np.ndarray, init_index: int | None = None) -> None:
+        """`env.reset()` + `set_init_state`, with the generator state of the official order for `init_index`.
+
+        Without `init_index` the state is looked up among `init_states` given at construction; a state that is
+        not an official one gets a generator seeded from its own digest.
+        """
+        index = init_index if init_index is not None else self._index.get(state_key(init_state))
+        if index is None:
+            np.random.seed(unknown_state_seed(init_state))
+        else:
+            np.random.set_state(self._rng.before(index, self._reset_scene))
+        self._reset_scene()
+        if index is not None:
+            self._rng.after(index)
+        with self.cameras.forced(()):
+            self._obs = self._env.set_init_state(init_state)
 
     # -- TaskEnv -------------------------------------------------------------------------------------------------
-    def reset(self, init_state: np.ndarray) -> None:
-        self._env.reset()
-        self._obs = self._env.set_init_state(init_state)
-
     def step(self, action: np.ndarray, frames: tuple[str, ...] = ()) -> bool:
-        if frames and not self._cameras_on:
-            raise RuntimeError(f"frames {frames} requested with cameras off")
+        self.cameras.begin_step(frames)
         obs, _reward, done, _info = self._env.step(np.asarray(action, dtype=np.float64).tolist())
+        self.cameras.end_step(obs, frames)
         self._obs = obs
         return bool(done)
 
@@ -90,7 +150,7 @@ class LiberoTaskEnv:
         images = {}
         for cam in cameras:
             frame = obs.get(f"{cam}_image")
-            if frame is None:
+            if frame is None or not self.cameras.has_frame(cam):
                 raise RuntimeError(f"camera {cam} was not rendered at step {step}")
             images[cam] = np.ascontiguousarray(frame[::-1, ::-1])
         robot = {k: np.array(obs[k]) for k in ROBOT_KEYS if k in obs}
@@ -103,20 +163,29 @@ class LiberoTaskEnv:
     def frame(self, camera: str) -> np.ndarray | None:
         """The latest raw frame of `camera` rotated like backbone inputs, or None when it was not rendered."""
         frame = self._obs.get(f"{camera}_image")
-        return None if frame is None else np.ascontiguousarray(frame[::-1, ::-1])
+        if frame is None or not self.cameras.has_frame(camera):
+            return None
+        return np.ascontiguousarray(frame[::-1, ::-1])
 
     def sim_handle(self) -> SimHandle:
         sim = self._env.env.sim
+        # Fingerprint textures and meshes before anyone may edit them; the next reset checks them.
+        self._pristine.arm(sim.model._model)
         return SimHandle(env=self._env.env, model=sim.model._model, data=sim.data._data)
 
     def refresh(self, frames: tuple[str, ...] = ()) -> None:
         """Recompute derived quantities and observations after a sim stressor changed the state or model."""
         env = self._env.env
         env.sim.forward()
-        self._obs = self._env.regenerate_obs_from_state(self.state())
+        with self.cameras.forced(tuple(frames)):
+            self._obs = self._env.regenerate_obs_from_state(self.state())
 
     def state(self) -> np.ndarray:
         return np.array(self._env.get_sim_state())
+
+    def raw_env(self) -> Any:
+        """LIBERO's `OffScreenRenderEnv` (tests and benchmarks)."""
+        return self._env
 
     def close(self) -> None:
         try:
