@@ -113,6 +113,7 @@ def run_episode(
     success = False
     error: dict[str, str] | None = None
     phase = "reset"
+    sim_handle = None
 
     def frames_for(query_next: bool) -> tuple[str, ...]:
         if every_step:
@@ -124,14 +125,16 @@ def run_episode(
 
     try:
         env.prepare(cameras=frames_for(True), every_step=every_step)
-        env.reset(init_state)
+        env.reset(init_state, context.init_index)
         if sim_stressors:
             phase = "sim-stress"
-            handle = env.sim_handle()
+            sim_handle = env.sim_handle()
             for s in sim_stressors:
                 s.begin_episode(context)
-                s.apply(handle, s.rng("sim"))
-            env.refresh(())
+                s.apply(sim_handle, s.rng("sim"))
+            if any(s.changed for s in sim_stressors):
+                # Only then: a refresh is not free of side effects (robosuite advances its sensors' clocks).
+                env.refresh(())
         phase = "policy-reset"
         policy.reset(instruction, context)
         phase = "wait"
@@ -171,6 +174,16 @@ def run_episode(
             "phase": phase,
             "where": _where(exc),
         }
+    if sim_handle is not None:
+        # The env serves the next episode too: model edits must not outlive this one (whatever reset does).
+        for s in reversed(sim_stressors):
+            try:
+                s.restore(sim_handle)
+            except Exception as exc:  # noqa: BLE001
+                if error is None:
+                    success = False
+                    error = {"type": type(exc).__name__, "message": str(exc)[:2000], "phase": "sim-restore",
+                             "where": _where(exc)}
     stress: list[dict[str, Any]] = []
     guard: dict[str, Any] | None = None
     for layer in layers:

@@ -18,9 +18,11 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import importlib.metadata as md
+import importlib.util
 import inspect
 import os
 import re
+import sys
 import traceback
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -82,6 +84,8 @@ class PluginStatus:
     version: str | None
     error: str | None = None
     provides: list[str] = field(default_factory=list)
+    # "kind name" of classes this plugin offered but the registry refused (so naming one reports this plugin).
+    rejected: list[str] = field(default_factory=list)
 
     def line(self) -> str:
         where = f"{self.distribution} {self.version}" if self.distribution else f"module {self.module}"
@@ -108,7 +112,8 @@ class Registry:
         if entry is not None:
             return entry
         broken = [p for p in self.plugins if p.error]
-        named = [p for p in broken if p.name == name or name in p.provides]
+        wanted = f"{kind} {name}"
+        named = [p for p in broken if p.name == name or wanted in p.provides or wanted in p.rejected]
         if named:
             raise UsageError(named[0].line())
         choices = list(self.entries[kind]) + ([a for a in self.aliases] if kind == "suite" else [])
@@ -181,6 +186,26 @@ def check_extension(kind: str, cls: Any) -> None:
                 raise TypeError(f"suite '{name}' alias {alias!r} is not a valid name")
 
 
+def load_local_module(spec: str) -> Any:
+    """Import a `--plugin` module: a dotted name importable from here (the working directory counts, as it does
+    for `python -m`), or the path of a `.py` file."""
+    if spec.endswith(".py") or os.sep in spec:
+        path = os.path.abspath(spec)
+        if not os.path.isfile(path):
+            raise ImportError(f"no plugin file {path}")
+        name = "rcrm_local_" + re.sub(r"\W", "_", os.path.splitext(os.path.basename(path))[0])
+        module_spec = importlib.util.spec_from_file_location(name, path)
+        assert module_spec is not None and module_spec.loader is not None
+        module = importlib.util.module_from_spec(module_spec)
+        sys.modules[name] = module
+        module_spec.loader.exec_module(module)
+        return module
+    cwd = os.getcwd()
+    if cwd not in sys.path and "" not in sys.path:
+        sys.path.insert(0, cwd)
+    return importlib.import_module(spec)
+
+
 def _distribution_of(ep: md.EntryPoint) -> tuple[str | None, str | None]:
     dist = getattr(ep, "dist", None)
     if dist is None:
@@ -213,10 +238,13 @@ def build_registry(
             continue
         dist, version = _distribution_of(ep)
         candidates.append((ep.name, ep.value, dist, version, ep.load))
+    for missing in sorted((allow or set()) - seen - blocked):
+        # A name in RCRM_HARNESS_PLUGINS that no installed distribution provides: say so instead of loading nothing.
+        candidates.append((missing, missing, None, None, lambda m=missing: _no_entry_point(m)))
     for module in extra_modules:
         if module in blocked:
             continue
-        candidates.append((module, module, None, None, lambda m=module: importlib.import_module(m)))
+        candidates.append((module, module, None, None, lambda m=module: load_local_module(m)))
 
     registry = Registry()
     pm = pluggy.PluginManager(hookspecs.PROJECT)
@@ -233,6 +261,13 @@ def build_registry(
         origin = Origin(plugin=name, module=module, distribution=dist, version=version)
         status.error = _register_from(pm, registry, name, obj, origin, status)
     return registry
+
+
+def _no_entry_point(name: str) -> Any:
+    raise ImportError(
+        f"{PLUGINS_ENV} names '{name}', but no installed distribution has an entry point '{name}' in group "
+        f"{hookspecs.ENTRY_POINT_GROUP}"
+    )
 
 
 def _register_from(
@@ -259,6 +294,8 @@ def _register_from(
                     status.provides.append(f"{_kind} {cls.name}")
                 except TypeError as exc:
                     errors.append(str(exc))
+                    if isinstance(getattr(cls, "name", None), str):
+                        status.rejected.append(f"{_kind} {cls.name}")
 
             try:
                 impl.function(**{arg: register for arg in impl.argnames if arg == "register"})
