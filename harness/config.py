@@ -165,6 +165,10 @@ def stress_conditions(
         return (StressCondition(),)
     if "none" in parts:
         raise UsageError("--stress none cannot be combined with other stressors")
+    twice = sorted({n for n in parts if parts.count(n) > 1})
+    if twice:
+        # Two copies would share one random key (the name) and one --stress-opt namespace.
+        raise UsageError(f"--stress {names}: {', '.join(twice)} is given twice")
     entries = [registry.get("stressor", n) for n in parts]
     per_stressor: dict[str, list[tuple[str, str]]] = {e.name: [] for e in entries}
     for key, value in overrides.items():

@@ -159,7 +159,12 @@ def parse_params(cls: type, raw: Mapping[str, Any], *, owner: str, base: Any = N
                 f"{owner}.{name}: unknown parameter.{did_you_mean(name, fields)} Parameters of {owner}: {known}"
             )
         where = f"{owner}.{name}={value}"
-        converted = _convert(value, hints[name], where)
+        try:
+            converted = _convert(value, hints[name], where)
+        except UsageError as exc:
+            # A wrong type names the range too, so one message says everything the user needs.
+            allowed = _describe_range(fields[name].metadata)
+            raise UsageError(f"{exc} {allowed}" if allowed != "any value" else str(exc)) from None
         _check_range(converted, fields[name].metadata, where)
         values[name] = converted
     return cls(**values)

@@ -11,7 +11,8 @@ A stressor perturbs exactly one channel and knows nothing of the backbone or the
 
 The base owns the plumbing: `rng` is a counter-based generator keyed by (run seed, suite, task, init index,
 stressor name, step, query number), so both arms of a pair see the same draw at every (step, query) they share;
-`self.note(event, step)` counts what the stressor did, and the counts land in the episode record.
+`self.note(event, step)` counts what the stressor did, and the counts land in the episode record. Sim stressors
+write model fields through `set_model` so that `restore()` undoes them when the episode ends.
 
 Example, a complete third-party stressor:
 
@@ -53,6 +54,15 @@ from harness.rng import keyed_generator
 
 CHANNELS = ("instruction", "observation", "action", "sim")
 SEVERITIES = range(0, 6)
+
+
+def severity_table(**columns: tuple[Any, ...]) -> dict[int, dict[str, Any]]:
+    """A severity table from one tuple of six values (levels 0..5) per parameter:
+    `severity_table(p=(0, 0.05, 0.1, 0.2, 0.3, 0.5))` -> `{0: {"p": 0}, 1: {"p": 0.05}, ...}`."""
+    for key, values in columns.items():
+        if len(values) != len(SEVERITIES):
+            raise ValueError(f"severity_table: {key} needs {len(SEVERITIES)} values (levels 0..5), got {len(values)}")
+    return {level: {key: values[level] for key, values in columns.items()} for level in SEVERITIES}
 
 
 class Stressor(abc.ABC):
@@ -147,11 +157,45 @@ class ActionStressor(Stressor):
 
 
 class SimStressor(Stressor):
+    """Perturbs the simulator once, at episode start.
+
+    The env is reused across episodes (and across stress conditions), so whatever `apply` changes in the MuJoCo
+    *model* must not reach the next episode. Write model fields through `set_model(array, index, value)`: the base
+    remembers the original value and `restore()` (called by the episode loop when the episode ends, whatever
+    happened) writes it back. State in MjData (qpos, qvel) needs no restoring: every episode starts from
+    `set_init_state`, which sets the whole state.
+    """
+
     channel = "sim"
+
+    def begin_episode(self, context: EpisodeContext) -> None:
+        self._saved: list[tuple[np.ndarray, Any, np.ndarray]] = []
+        super().begin_episode(context)
 
     @abc.abstractmethod
     def apply(self, sim: Any, rng: np.random.Generator) -> None:
         """Perturb the simulator at episode start. `sim` is the suite's `SimHandle` (MuJoCo model and data)."""
+
+    def set_model(self, array: np.ndarray, index: Any, value: Any) -> None:
+        """`array[index] = value` on a model array, remembering the original for `restore()`."""
+        saved = getattr(self, "_saved", None)
+        if saved is None:
+            saved = self._saved = []
+        saved.append((array, index, np.array(array[index], copy=True)))
+        array[index] = value
+
+    @property
+    def changed(self) -> bool:
+        """Whether `apply` did anything this episode: a `set_model` write or a noted event (note what you do; the
+        record needs it anyway). The loop recomputes observations only then, so a sim stressor at severity 0
+        leaves the episode bit-identical to no stress at all."""
+        return bool(getattr(self, "_saved", None)) or bool(self._events)
+
+    def restore(self, sim: Any) -> None:
+        """Undo every `set_model` write of this episode, newest first (override to undo anything else)."""
+        for array, index, original in reversed(getattr(self, "_saved", [])):
+            array[index] = original
+        self._saved = []
 
 
 CHANNEL_BASES: dict[str, type[Stressor]] = {

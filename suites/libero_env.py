@@ -174,11 +174,19 @@ class LiberoTaskEnv:
         return SimHandle(env=self._env.env, model=sim.model._model, data=sim.data._data)
 
     def refresh(self, frames: tuple[str, ...] = ()) -> None:
-        """Recompute derived quantities and observations after a sim stressor changed the state or model."""
+        """Recompute derived quantities and observations after a sim stressor changed the state or model.
+
+        The sensors' sampling clocks are put back afterwards: robosuite's forced update advances every observable's
+        timer by one substep, which would shift every later sample (proprio, frames) against an unstressed episode,
+        so a camera shift would change a proprio-only backbone's trajectory.
+        """
         env = self._env.env
         env.sim.forward()
+        clocks = [(o, o._time_since_last_sample, o._sampled, o._current_delay) for o in env._observables.values()]
         with self.cameras.forced(tuple(frames)):
             self._obs = self._env.regenerate_obs_from_state(self.state())
+        for o, elapsed, sampled, delay in clocks:
+            o._time_since_last_sample, o._sampled, o._current_delay = elapsed, sampled, delay
 
     def state(self) -> np.ndarray:
         return np.array(self._env.get_sim_state())

@@ -52,6 +52,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
     registry = build_registry(tuple(args.plugin))
+    named = set(args.plugin)
+    for status in registry.broken():
+        if status.name in named:
+            # The user asked for this plugin by name: running without it would be a different experiment.
+            raise UsageError(status.line())
     if not args.suite:
         raise UsageError("--suite is required (e.g. --suite spatial; `rcrm-harness list` shows all suites)")
     suite_entry = registry.get("suite", args.suite)
