@@ -1,0 +1,127 @@
+"""`rcrm-harness calibrate`: run clean episodes and write RCRM-Guard's calibration file.
+
+    rcrm-harness calibrate --suite spatial --backbone scripted --init 40-49 --out results/calib-spatial.json
+
+This is an ordinary `rcrm-harness run` (same runner, workers, records, manifest, resume) of the clean condition
+with the guard in its `record` variant, which scores every chunk and changes nothing; the guarded arm's reports
+hold the guard's inputs on every query, which become the calibration file. The unguarded arm runs beside it as an
+A/A check: a recording guard must leave every episode exactly as it was, and calibration refuses a run where it
+did not. Evaluate on other init states than the ones calibrated on (the default 40-49 leaves 0-39 for evaluation).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import sys
+from pathlib import Path
+
+from harness.errors import UsageError
+
+DEFAULT_INITS = "40-49"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("calibrate", help="write RCRM-Guard's calibration file from clean episodes",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--suite", required=False, help="suite name or alias (e.g. spatial)")
+    p.add_argument("--backbone", default="scripted", help="backbone name (default: scripted)")
+    p.add_argument("--backbone-opt", action="append", default=[], metavar="KEY=VALUE", help="backbone option")
+    p.add_argument("--tasks", help="task indices, e.g. 0,3,5-9 (default: all)")
+    p.add_argument("--init", default=DEFAULT_INITS, help=f"init-state indices (default {DEFAULT_INITS})")
+    p.add_argument("--guard-opt", action="append", default=[], metavar="KEY=VALUE",
+                   help="guard options of the recording guard (e.g. gripper_dwell=8)")
+    p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+    p.add_argument("--max-steps", type=int, default=None, metavar="N", help="override the suite's budget")
+    p.add_argument("--out", help="calibration file (default: results/calibration-<suite>-<backbone>.json)")
+    p.add_argument("--run-dir", help="where the calibration run's records go (default: next to --out, .run)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted calibration run")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count)")
+    p.add_argument("--episode-timeout", type=float, default=None, help="wall-clock seconds per episode")
+    p.add_argument("--plugin", action="append", default=[], metavar="MODULE", help="load a plugin module")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(handler=main)
+
+
+def _run_argv(args: argparse.Namespace, run_dir: Path) -> list[str]:
+    argv = ["run", "--suite", args.suite, "--backbone", args.backbone, "--init", args.init, "--stress", "none",
+            "--guard", "rcrm", "--guard-opt", "variant=record", "--seed", str(args.seed), "--out", str(run_dir)]
+    if args.tasks:
+        argv += ["--tasks", args.tasks]
+    for opt in args.backbone_opt:
+        argv += ["--backbone-opt", opt]
+    for opt in args.guard_opt:
+        if opt.split("=", 1)[0].strip() == "variant":
+            raise UsageError("--guard-opt variant: calibration always records with variant=record; drop it")
+        argv += ["--guard-opt", opt]
+    if args.max_steps is not None:
+        argv += ["--max-steps", str(args.max_steps)]
+    if args.workers is not None:
+        argv += ["--workers", str(args.workers)]
+    if args.episode_timeout is not None:
+        argv += ["--episode-timeout", str(args.episode_timeout)]
+    for plugin in args.plugin:
+        argv += ["--plugin", plugin]
+    return argv
+
+
+def main(args: argparse.Namespace) -> int:
+    from harness.cli import build_parser
+    from harness.commands.run import config_from_args
+    from harness.guard.rcrm.calibration import collect
+    from harness.records import read_records, write_text_atomic
+    from harness.runner import final_records
+    from harness.session import execute
+
+    if not args.suite:
+        raise UsageError("--suite is required (e.g. --suite spatial)")
+    out = Path(args.out or f"results/calibration-{args.suite}-{args.backbone}.json")
+    if out.suffix != ".json":
+        raise UsageError(f"--out {out}: the calibration file must end in .json")
+    run_dir = Path(args.run_dir) if args.run_dir else out.with_suffix(".run")
+    if out.exists() and not args.resume:
+        raise UsageError(f"--out {out} exists: remove it, choose another --out, or add --resume")
+    argv = _run_argv(args, run_dir)
+    # Parse through the real `run` parser, so every run option keeps its own default and checks.
+    run_args = build_parser().parse_args(argv)
+    run_args.argv = argv
+    config, registry = config_from_args(run_args)
+    resume = bool(args.resume and run_dir.exists())
+    code = execute(argv, config, registry, run_dir, resume=resume, progress=not args.no_progress)
+    if code != 0:
+        return code
+    records = final_records(read_records(run_dir / "records.jsonl"))
+    guarded = sorted((r for r in records if r.arm == "guarded"), key=lambda r: (r.task_id, r.init_index))
+    unguarded = {(r.task_id, r.init_index): r for r in records if r.arm == "unguarded"}
+    differ = [(r.task_id, r.init_index) for r in guarded
+              if (r.task_id, r.init_index) in unguarded and r.actions_digest != unguarded[(r.task_id, r.init_index)].actions_digest]
+    if differ:
+        print(f"error: the recording guard changed the executed actions of {len(differ)} episode(s) "
+              f"(first: task {differ[0][0]}, init {differ[0][1]}); this is a bug, no calibration written",
+              file=sys.stderr)
+        return 1
+    meta = {
+        "created": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "suite": config.suite,
+        "backbone": config.backbone,
+        "backbone_opts": dict(config.backbone_opts),
+        "tasks": list(config.tasks),
+        "inits": list(config.inits),
+        "seed": config.seed,
+        "max_steps": config.max_steps,
+        "run_dir": str(run_dir),
+        "guard_version": registry.get("guard", "rcrm").cls.version,
+        "command": ["rcrm-harness", *getattr(args, "argv", [])],
+    }
+    doc = collect(guarded, meta)
+    if not doc["episodes"]:
+        print("error: no clean episode produced calibration rows (see the run's records for errors)", file=sys.stderr)
+        return 1
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # Compact: the rows are tens of thousands of numbers.
+    write_text_atomic(out, json.dumps(doc, separators=(",", ":"), allow_nan=False) + "\n")
+    s = doc["stats"]
+    print(f"calibration: {s['episodes']} clean episodes ({s['successes']} successes), {s['chunks']} chunks, "
+          f"{len(doc['skipped'])} skipped -> {out}", file=sys.stderr)
+    return 0

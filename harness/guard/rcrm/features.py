@@ -1,0 +1,218 @@
+"""Per-action features of a chunk: the raw material of the rule and heuristic channels.
+
+Everything here is a pure function of the chunk, the episode's history (executed actions) and the observation at
+the query, so a calibration file that stores these features can replay the reward center offline under any
+variant or weighting (see `calibration.py`).
+
+Rule features are violation magnitudes (0 = the check passes):
+- `nonfinite`: 1 when any axis is NaN or infinite;
+- `bounds`: total excess of the axes over [-1, 1];
+- `gripper_invalid`: how far |gripper| falls short of `gripper_min` (robosuite only reads its sign; a command near
+  0 is ambiguous);
+- `workspace`: metres by which the commanded end-effector target leaves the workspace box;
+- `reversal`: 1 for a gripper command in a short run of the opposite sign that the chunk undoes within
+  `dwell` steps (open-close-open), an implausible reversal for a gripper that needs ~8 steps to travel.
+
+Heuristic features compare an action with the backbone's own recent behaviour (0 = perfectly consistent):
+- `deviation`: distance of the arm command from the median of the rest of its chunk;
+- `jerk`: distance from the previous action (the last executed one for the first action of a chunk);
+- `magnitude`: how far the arm command's norm is from the running mean norm of the last executed actions;
+- `late_switch`: 1 on a gripper switch in the chunk's last `dwell - 1` actions (a flip the chunk does not undo
+  looks like this, and so does a real switch at the end of a chunk: the heuristic only weighs it).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+RULES = ("nonfinite", "bounds", "gripper_invalid", "workspace", "reversal")
+HEURISTICS = ("deviation", "jerk", "magnitude", "late_switch")
+# OSC_POSE maps an action of 1 to 5 cm (translation) and 0.5 rad (rotation) per step (robosuite osc_pose.json).
+POS_SCALE = 0.05
+ROT_SCALE = 0.5
+OPEN_GAP = 0.06  # finger gap (m) above which the Panda gripper counts as open (open ~0.08, closed empty ~0.008)
+RECENT = 8
+
+
+@dataclass
+class History:
+    """The episode so far, as the guard saw it executed."""
+
+    last: np.ndarray | None = None
+    grip: float = -1.0  # the wait steps command an open gripper
+    since_switch: int = 1000
+    recent_norms: deque = field(default_factory=lambda: deque(maxlen=RECENT))
+    steps: int = 0
+
+    def push(self, action: np.ndarray) -> None:
+        a = np.asarray(action, dtype=np.float64)
+        s = _sign(a[6], self.grip)
+        if s != self.grip:
+            self.grip, self.since_switch = s, 0
+        self.since_switch += 1
+        self.recent_norms.append(float(np.linalg.norm(a[:6])))
+        self.last = a.copy()
+        self.steps += 1
+
+
+@dataclass(frozen=True)
+class Workspace:
+    lo: np.ndarray
+    hi: np.ndarray
+
+    def excess(self, target: np.ndarray) -> np.ndarray:
+        """Metres outside the box for each row of `target` (n, 3)."""
+        below = np.maximum(self.lo - target, 0.0)
+        above = np.maximum(target - self.hi, 0.0)
+        return np.linalg.norm(below + above, axis=-1)
+
+    def clip(self, target: np.ndarray) -> np.ndarray:
+        return np.minimum(np.maximum(target, self.lo), self.hi)
+
+    @staticmethod
+    def around(eef: np.ndarray) -> "Workspace":
+        """The built-in box when no calibration says better: generous around the start pose (LIBERO's tables
+        are ~0.27 m below it), so only a target far outside anything a task needs trips it."""
+        eef = np.asarray(eef, dtype=np.float64)
+        return Workspace(eef + np.array([-0.5, -0.6, -0.36]), eef + np.array([0.6, 0.6, 0.4]))
+
+    def as_dict(self) -> dict:
+        return {"lo": [round(float(x), 4) for x in self.lo], "hi": [round(float(x), 4) for x in self.hi]}
+
+
+@dataclass
+class ChunkFeatures:
+    actions: np.ndarray  # (k, 7), non-finite entries replaced by 0
+    finite: np.ndarray  # (k,) bool
+    rule: np.ndarray  # (k, len(RULES))
+    heur: np.ndarray  # (k, len(HEURISTICS))
+    proprio: np.ndarray  # (8,)
+    targets: np.ndarray  # (k, 3) commanded end-effector targets
+
+
+def _sign(g: float, fallback: float) -> float:
+    if not np.isfinite(g) or g == 0.0:
+        return fallback
+    return 1.0 if g > 0 else -1.0
+
+
+def sanitize(chunk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    a = np.array(chunk, dtype=np.float64, copy=True)
+    finite = np.all(np.isfinite(a), axis=1)
+    a[~np.isfinite(a)] = 0.0
+    return a, finite
+
+
+def targets_of(actions: np.ndarray, eef: np.ndarray) -> np.ndarray:
+    """Where the chunk commands the end effector: the start position plus the cumulative clipped deltas."""
+    steps = np.clip(actions[:, :3], -1.0, 1.0) * POS_SCALE
+    return np.asarray(eef, dtype=np.float64)[None, :] + np.cumsum(steps, axis=0)
+
+
+def next_states(actions: np.ndarray, proprio: np.ndarray) -> np.ndarray:
+    """A first-order estimate of the proprio after each action (input of a value model V(s'))."""
+    a = np.clip(actions, -1.0, 1.0)
+    out = np.repeat(np.asarray(proprio, dtype=np.float64)[None, :], len(a), axis=0)
+    out[:, :3] += np.cumsum(a[:, :3] * POS_SCALE, axis=0)
+    out[:, 3:6] += np.cumsum(a[:, 3:6] * ROT_SCALE, axis=0)
+    return out
+
+
+def gripper_signs(actions: np.ndarray, start: float) -> np.ndarray:
+    out = np.empty(len(actions))
+    prev = start
+    for i, g in enumerate(actions[:, 6]):
+        prev = _sign(float(g), prev)
+        out[i] = prev
+    return out
+
+
+def reversal_mask(signs: np.ndarray, start: float, dwell: int) -> np.ndarray:
+    """True for commands in a run shorter than `dwell` whose neighbours on both sides have the other sign.
+    The left neighbour of the chunk's first run is the last executed command."""
+    k = len(signs)
+    mask = np.zeros(k, dtype=bool)
+    if dwell <= 1 or k == 0:
+        return mask
+    seq = np.concatenate([[start], signs])
+    runs: list[tuple[int, int, float]] = []  # (first index in seq, length, sign)
+    i = 0
+    while i < len(seq):
+        j = i
+        while j + 1 < len(seq) and seq[j + 1] == seq[i]:
+            j += 1
+        runs.append((i, j - i + 1, seq[i]))
+        i = j + 1
+    for r in range(1, len(runs) - 1):
+        first, length, sign = runs[r]
+        if length < dwell and runs[r - 1][2] == runs[r + 1][2] != sign:
+            mask[first - 1 : first - 1 + length] = True
+    return mask
+
+
+def late_switch_mask(signs: np.ndarray, start: float, dwell: int) -> np.ndarray:
+    k = len(signs)
+    mask = np.zeros(k, dtype=bool)
+    if dwell <= 1:
+        return mask
+    seq = np.concatenate([[start], signs])
+    for i in range(max(1, k - dwell + 2), k + 1):
+        if seq[i] != seq[i - 1] and np.all(seq[i:] == seq[i]):
+            mask[i - 1] = True
+    return mask
+
+
+def compute(
+    chunk: np.ndarray,
+    hist: History,
+    proprio: np.ndarray,
+    workspace: Workspace | None,
+    gripper_min: float,
+    dwell: int,
+) -> ChunkFeatures:
+    actions, finite = sanitize(chunk)
+    k = len(actions)
+    raw = np.asarray(chunk, dtype=np.float64)
+    rule = np.zeros((k, len(RULES)))
+    rule[:, 0] = (~finite).astype(float)
+    with np.errstate(invalid="ignore"):
+        excess = np.where(np.isfinite(raw), np.maximum(np.abs(raw) - 1.0, 0.0), 0.0)
+    rule[:, 1] = excess.sum(axis=1)
+    g = actions[:, 6]
+    rule[:, 2] = np.where(finite, np.maximum(gripper_min - np.abs(g), 0.0), 0.0)
+    targets = targets_of(actions, proprio[:3])
+    if workspace is not None:
+        rule[:, 3] = workspace.excess(targets)
+    signs = gripper_signs(actions, hist.grip)
+    rule[:, 4] = reversal_mask(signs, hist.grip, dwell).astype(float)
+    heur = heuristics(actions, hist, signs, dwell)
+    heur[~finite] = 0.0
+    return ChunkFeatures(actions, finite, rule, heur, np.asarray(proprio, dtype=np.float64), targets)
+
+
+def heuristics(actions: np.ndarray, hist: History, signs: np.ndarray, dwell: int) -> np.ndarray:
+    k = len(actions)
+    arm = actions[:, :6]
+    heur = np.zeros((k, len(HEURISTICS)))
+    prev = hist.last[:6] if hist.last is not None else None
+    for i in range(k):
+        others = np.delete(arm, i, axis=0)
+        if len(others) >= 2:
+            heur[i, 0] = float(np.linalg.norm(arm[i] - np.median(others, axis=0)))
+        elif prev is not None:
+            heur[i, 0] = float(np.linalg.norm(arm[i] - prev))
+    before = np.vstack([prev[None, :] if prev is not None else arm[:1], arm[:-1]])
+    heur[:, 1] = np.linalg.norm(arm - before, axis=1)
+    if hist.recent_norms:
+        heur[:, 2] = np.abs(np.linalg.norm(arm, axis=1) - float(np.mean(hist.recent_norms)))
+    heur[:, 3] = late_switch_mask(signs, hist.grip, dwell).astype(float)
+    return heur
+
+
+def phase_of(proprio: np.ndarray) -> str:
+    """The gripper phase read from the observation: finger gap from the two finger joints."""
+    gap = float(proprio[6] - proprio[7])
+    return "open" if gap >= OPEN_GAP else "closed"

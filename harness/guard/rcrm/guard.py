@@ -1,0 +1,464 @@
+"""RCRM-Guard: the seed paper's reward-centered, risk-calibrated test-time verifier as a guard plugin.
+
+At each backbone query the guard scores the chunk as the action channel delivered it with the reward center
+(`channels.py`), centers the score by context (`centering.py`), reads its risk off the clean calibration
+(`calibration.py`), and only when the chunk is flagged looks for a repair (`repair.py`): the cheap ones first
+(project onto the rules, fall back to the consistent part of the plan), then re-queries with a vote, within the
+cost budget. A repair is applied only when it lowers the estimated risk by at least `risk_threshold`. Just before
+each action is executed the rules are checked once more against the actual state (the end effector has moved since
+the query). Every intervention, and every flagged chunk left alone, is a decision record in the episode's report.
+
+The guard reads only what any guard gets: the chunk, the observation (never `obs.privileged`), the episode's
+executed actions, the task id of the episode context, and its calibration file. It never learns which stressor
+runs.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from harness.backbone import EpisodeContext, Observation
+from harness.guard.base import Guard, Requery
+from harness.guard.rcrm.calibration import Fitted, fit, read, risk_of_p
+from harness.guard.rcrm.centering import ContextCenter, context_key
+from harness.guard.rcrm.channels import RewardCenter
+from harness.guard.rcrm.features import RULES, ChunkFeatures, History, Workspace, compute, phase_of
+from harness.guard.rcrm.mlp import load_model
+from harness.guard.rcrm.params import RcrmParams, switches
+from harness.guard.rcrm.repair import Budget, plan_fallback, project, vote
+
+TRACE_LIMIT = 64
+STEP_LIMIT = 400
+EPS = 1e-12
+
+
+def _num(x: float, nd: int = 5) -> float | None:
+    x = float(x)
+    return round(x, nd) + 0.0 if np.isfinite(x) else None  # + 0.0: no "-0.0" in the records
+
+
+def _vec(a: np.ndarray, nd: int = 4) -> list[float | None]:
+    return [_num(v, nd) for v in np.asarray(a, dtype=np.float64).reshape(-1)]
+
+
+@dataclass
+class Eval:
+    """One candidate chunk as the reward center sees it."""
+
+    chunk: np.ndarray
+    feats: ChunkFeatures
+    raw: np.ndarray
+    channels: dict[str, np.ndarray]
+    key: str
+    mean_before: float
+    count: int
+    centered: np.ndarray
+    p: float
+    risk: float
+    rule_hits: np.ndarray  # (k, len(RULES)) bool
+    suspicious: np.ndarray  # (k,) bool
+    flagged: bool
+
+    @property
+    def worst(self) -> int:
+        return int(np.argmin(self.centered))
+
+    def summary(self) -> dict[str, Any]:
+        i = self.worst
+        rules = {name: np.flatnonzero(self.rule_hits[:, j]).tolist() for j, name in enumerate(RULES)
+                 if self.rule_hits[:, j].any()}
+        return {
+            "p": _num(self.p, 6),
+            "risk": _num(self.risk, 4),
+            "flagged": bool(self.flagged),
+            "rules": rules,
+            "suspicious": np.flatnonzero(self.suspicious).tolist(),
+            "worst": {
+                "i": i,
+                "key": self.key,
+                "raw": _num(self.raw[i]),
+                "channels": {k: _num(v[i]) for k, v in self.channels.items()},
+                "mean_before": _num(self.mean_before),
+                "count": self.count,
+                "centered": _num(self.centered[i]),
+            },
+        }
+
+
+@dataclass
+class Candidate:
+    name: str
+    ev: Eval
+    queries: int
+
+    def order(self) -> tuple[float, int, float]:
+        return (round(self.ev.risk, 9), self.queries, 0.0)
+
+
+class RcrmGuard(Guard):
+    name = "rcrm"
+    version = "1.0"
+    summary = ("RCRM-Guard: reward center (rule/heuristic/neural/value), contextual centering, clean-calibrated "
+               "risk, budgeted repair (project, plan, re-query vote)")
+    Params = RcrmParams
+
+    @classmethod
+    def check_params(cls, params: RcrmParams, calibration: str | None) -> None:
+        """Checked in the parent before anything is written: models load and the calibration file is valid."""
+        load_model(params.neural, "neural")
+        load_model(params.value, "value")
+        if calibration:
+            read(calibration)
+
+    def __init__(self, params: RcrmParams) -> None:
+        super().__init__(params)
+        self.sw = switches(params)
+        self.center = RewardCenter(
+            weights={"rule": params.alpha, "heuristic": params.beta, "neural": params.gamma, "value": params.delta},
+            enabled={"rule": self.sw.rule, "heuristic": self.sw.heuristic, "neural": self.sw.score,
+                     "value": self.sw.score},
+        )
+        self.fitted = Fitted(dwell=params.gripper_dwell)
+        self._reset_episode(None)
+
+    # -- lifecycle -------------------------------------------------------------------------------------------------
+    def load(self, calibration_path: str | None) -> None:
+        self.center.neural = load_model(self.params.neural, "neural")
+        self.center.value = load_model(self.params.value, "value")
+        if calibration_path and self.sw.score and self.sw.repair:
+            self.fitted = fit(read(calibration_path), self.params, self.center)
+
+    def reset(self, instruction: str, context: EpisodeContext) -> None:
+        self._reset_episode(context)
+
+    def _reset_episode(self, context: EpisodeContext | None) -> None:
+        p = self.params
+        self.task_id = context.task_id if context is not None else 0
+        self.hist = History()
+        self.cc = ContextCenter(self.fitted.priors, p.prior_count, enabled=self.sw.center)
+        self.budget = Budget(p.max_queries_step, p.max_queries_episode, p.max_latency_s)
+        self.workspace: Workspace | None = self.fitted.workspace
+        self.latency = 0.0
+        self.reviewed = 0
+        self.flagged = 0
+        self.interventions = 0
+        self.changed_actions = 0
+        self.kept_flagged = 0
+        self.by: dict[str, int] = {}
+        self.steps: list[int] = []
+        self.decisions: list[dict[str, Any]] = []
+        self.dropped = 0
+        self.trace: list[dict[str, Any]] = []
+        self.trace_dropped = 0
+        self.rec_chunks: list[dict[str, Any]] = []
+        self._raw: np.ndarray | None = None
+        self._key: str | None = None
+        self._pos = 0
+
+    # -- the guard interface ---------------------------------------------------------------------------------------
+    def review(self, chunk: np.ndarray, obs: Observation, requery: Requery) -> np.ndarray:
+        started = time.perf_counter()
+        try:
+            out = self._review(np.asarray(chunk), obs, requery)
+        finally:
+            self._spent(started)
+        self._pos = 0
+        return out
+
+    def before_execute(self, action: np.ndarray, obs: Observation) -> np.ndarray:
+        if not (self.sw.rule and self.sw.repair and self.sw.score):
+            return action
+        started = time.perf_counter()
+        try:
+            return self._check_action(np.asarray(action, dtype=np.float64), obs)
+        finally:
+            self._spent(started)
+
+    def observe(self, action: np.ndarray, obs: Observation) -> None:
+        started = time.perf_counter()
+        if self._raw is not None and self._key is not None and self._pos < len(self._raw):
+            self.cc.update(self._key, float(self._raw[self._pos]))
+        if self.rec_chunks:
+            self.rec_chunks[-1]["executed"] += 1
+        self.hist.push(action)
+        self._pos += 1
+        self._spent(started)
+
+    def report(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "variant": self.params.variant,
+            "calibrated": self.fitted.calibrated,
+            "calibration": self.fitted.meta.get("digest"),
+            "channels": self.center.active() if self.sw.score else [],
+            "reviewed": self.reviewed,
+            "flagged": self.flagged,
+            "interventions": self.interventions,
+            "changed_actions": self.changed_actions,
+            "interventions_by": dict(sorted(self.by.items())),
+            "kept_flagged": self.kept_flagged,
+            "extra_queries": self.budget.used,
+            "budget_refused": self.budget.refused,
+            "added_latency_s": round(self.latency, 4),
+            "intervention_steps": self.steps[:STEP_LIMIT],
+            "decisions": self.decisions,
+            "decisions_dropped": self.dropped,
+            "trace": self.trace,
+            "trace_dropped": self.trace_dropped,
+        }
+        if self.params.variant == "record":
+            out["calibration"] = {"chunks": self.rec_chunks}
+        return out
+
+    def describe(self) -> dict[str, Any]:
+        return {"variant": self.params.variant, **self.fitted.describe()}
+
+    # -- internals -------------------------------------------------------------------------------------------------
+    def _spent(self, started: float) -> None:
+        self.latency += time.perf_counter() - started
+        self.budget.latency = self.latency
+
+    def _log(self, decision: dict[str, Any]) -> None:
+        if len(self.decisions) < self.params.log_limit:
+            self.decisions.append(decision)
+        else:
+            self.dropped += 1
+
+    def _intervened(self, step: int, kind: str, n_changed: int) -> None:
+        self.interventions += 1
+        self.changed_actions += n_changed
+        self.by[kind] = self.by.get(kind, 0) + 1
+        self.steps.append(step)
+
+    def _evaluate(self, chunk: np.ndarray, proprio: np.ndarray, key: str) -> Eval:
+        p = self.params
+        f = compute(chunk, self.hist, proprio, self.workspace, p.gripper_min, self.fitted.dwell)
+        raw, channels = self.center.raw(f)
+        mean, count = self.cc.before(key)
+        mu = mean if self.sw.center else 0.0
+        centered = raw - mu
+        hits = (f.rule > EPS) if self.sw.rule else np.zeros_like(f.rule, dtype=bool)
+        hit_any = hits.any(axis=1)
+        if self.fitted.calibrated:
+            assert self.fitted.chunk_ref is not None and self.fitted.action_ref is not None
+            pv = self.fitted.chunk_ref.p_value(float(centered.min()))
+            risk = risk_of_p(pv, p.risk_decades)
+            action_p = np.array([self.fitted.action_ref.p_value(float(c)) for c in centered])
+            flagged = pv <= p.false_alarm
+        else:
+            # Out of the box: no clean reference, so only hard rules (and a learned failure predictor) count.
+            fp = self.center.failure_probability(f)
+            risk = float(fp.max()) if fp is not None else 0.0
+            pv = 1.0 - risk
+            action_p = 1.0 - fp if fp is not None else np.ones(len(raw))
+            flagged = risk > 0.5
+        if hit_any.any():
+            risk, flagged = 1.0, True
+            if not self.fitted.calibrated:
+                pv = 0.0
+        suspicious = hit_any | (action_p <= p.false_alarm)
+        return Eval(np.asarray(chunk, dtype=np.float64), f, raw, channels, key, float(mu), count, centered,
+                    float(pv), float(risk), hits, suspicious, bool(flagged))
+
+    def _trace(self, step: int, ev: Eval, action: str) -> None:
+        if len(self.trace) >= TRACE_LIMIT:
+            self.trace_dropped += 1
+            return
+        i = ev.worst
+        self.trace.append({"step": step, "key": ev.key, "raw": _num(ev.raw[i]), "mean_before": _num(ev.mean_before),
+                           "count": ev.count, "centered": _num(ev.centered[i]), "p": _num(ev.p, 6), "action": action})
+
+    def _review(self, chunk: np.ndarray, obs: Observation, requery: Requery) -> np.ndarray:
+        p, sw = self.params, self.sw
+        step = int(obs.step)
+        self.reviewed += 1
+        if self.workspace is None:
+            self.workspace = Workspace.around(obs.proprio[:3])
+        if sw.clip_only:
+            return self._clip_only(chunk, step)
+        if sw.always_vote:
+            return self._vote_only(chunk, step, requery)
+        key = context_key(p.context, self.task_id, phase_of(obs.proprio), step, p.bucket)
+        self._key = key
+        ev = self._evaluate(chunk, obs.proprio, key)
+        self._raw = ev.raw
+        if not sw.repair:  # record: score, remember the clean inputs, change nothing
+            self.rec_chunks.append({"step": step, "proprio": _vec(obs.proprio, 6), "actions": _vec_rows(chunk),
+                                    "executed": 0})
+            self.flagged += int(ev.flagged)
+            self._trace(step, ev, "record")
+            return chunk
+        if not ev.flagged:
+            self._trace(step, ev, "pass")
+            return chunk
+        self.flagged += 1
+        cands = self._free_candidates(ev, obs.proprio, key)
+        best = min(cands, key=Candidate.order) if cands else None
+        queries = 0
+        refused = False
+        if sw.vote and (best is None or best.ev.flagged):
+            samples = [np.asarray(chunk, dtype=np.float64)]
+            while best is None or best.ev.flagged:
+                n = min(p.votes, self.budget.available(step))
+                if n <= 0:
+                    refused = True
+                    self.budget.refused += 1
+                    break
+                for _ in range(n):
+                    samples.append(np.asarray(requery(), dtype=np.float64))
+                self.budget.spend(step, n)
+                queries += n
+                for j in range(len(samples) - n, len(samples)):
+                    cands.append(Candidate(f"sample{j}", self._evaluate(samples[j], obs.proprio, key), queries))
+                voted = vote(samples)
+                vev = self._evaluate(voted, obs.proprio, key)
+                cands.append(Candidate(f"vote{len(samples)}", vev, queries))
+                if sw.project and vev.rule_hits.any():
+                    pj = project(vev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, obs.proprio[:3])
+                    cands.append(Candidate(f"vote{len(samples)}+project", self._evaluate(pj, obs.proprio, key), queries))
+                best = min(cands, key=Candidate.order)
+        chosen = self._choose(ev, cands)
+        accepted = chosen is not None
+        out = chosen.ev.chunk if chosen is not None else chunk
+        changed = _changed_rows(chunk, out)
+        if accepted and not changed:
+            accepted, chosen = False, None
+            out = chunk
+        if accepted:
+            assert chosen is not None
+            self._raw = chosen.ev.raw
+            self._intervened(step, chosen.name.split("+")[0].rstrip("0123456789"), len(changed))
+            why = (f"risk {ev.risk:.3f} -> {chosen.ev.risk:.3f} with {chosen.name} "
+                   f"(reduction >= {p.risk_threshold}, {queries} extra queries)")
+        else:
+            self.kept_flagged += 1
+            if best is None:
+                why = "kept: no repair candidate"
+            else:
+                why = (f"kept: best candidate {best.name} lowers risk by {ev.risk - best.ev.risk:.3f} "
+                       f"< {p.risk_threshold}" + ("; re-query budget exhausted" if refused else ""))
+        self._trace(step, ev, "repair" if accepted else "kept")
+        self._log({
+            "step": step,
+            "kind": "chunk",
+            "received": ev.summary(),
+            "candidates": [{"name": c.name, "queries": c.queries, **_brief(c.ev)} for c in cands],
+            "chosen": chosen.name if chosen is not None else "received",
+            "accepted": accepted,
+            "why": why,
+            "changed": [{"i": i, "before": _vec(chunk[i]), "after": _vec(out[i])} for i in changed],
+            "extra_queries": queries,
+        })
+        return out
+
+    def _free_candidates(self, ev: Eval, proprio: np.ndarray, key: str) -> list[Candidate]:
+        p, sw = self.params, self.sw
+        out: list[Candidate] = []
+        if sw.project and ev.rule_hits.any():
+            pj = project(ev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, proprio[:3])
+            out.append(Candidate("project", self._evaluate(pj, proprio, key), 0))
+        if sw.plan and ev.suspicious.any():
+            planned = plan_fallback(ev.feats, ev.suspicious)
+            if planned is not None:
+                pev = self._evaluate(planned, proprio, key)
+                if sw.project and pev.rule_hits.any():
+                    pj = project(pev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, proprio[:3])
+                    pev = self._evaluate(pj, proprio, key)
+                out.append(Candidate("plan", pev, 0))
+        return out
+
+    def _choose(self, ev: Eval, cands: list[Candidate]) -> Candidate | None:
+        """The lowest-risk candidate (then the cheapest), if it lowers the risk by at least `risk_threshold`."""
+        if not cands:
+            return None
+        best = min(cands, key=Candidate.order)
+        if ev.risk - best.ev.risk >= self.params.risk_threshold - 1e-9:
+            return best
+        return None
+
+    def _check_action(self, action: np.ndarray, obs: Observation) -> np.ndarray:
+        """Rules once more against the actual state just before `env.step` (single action: no reversal test)."""
+        p = self.params
+        if self.workspace is None:
+            self.workspace = Workspace.around(obs.proprio[:3])
+        f = compute(action[None, :], self.hist, obs.proprio, self.workspace, p.gripper_min, 0)
+        hits = f.rule[0] > EPS
+        if not hits.any():
+            return action
+        fixed = project(f, self.hist, self.workspace, p.gripper_min, 0, obs.proprio[:3])[0]
+        step = int(obs.step)
+        if self._raw is not None and self._pos < len(self._raw):
+            g = compute(fixed[None, :], self.hist, obs.proprio, self.workspace, p.gripper_min, 0)
+            self._raw = self._raw.copy()
+            self._raw[self._pos] = float(self.center.raw(g)[0][0])
+        self._intervened(step, "action", 1)
+        self._log({
+            "step": step,
+            "kind": "action",
+            "rules": [name for j, name in enumerate(RULES) if hits[j]],
+            "violation": {name: _num(f.rule[0, j]) for j, name in enumerate(RULES) if hits[j]},
+            "chosen": "project",
+            "accepted": True,
+            "why": "a rule fails against the state at execution: " + ", ".join(n for j, n in enumerate(RULES) if hits[j]),
+            "changed": [{"i": 0, "before": _vec(action), "after": _vec(fixed)}],
+            "extra_queries": 0,
+        })
+        return fixed
+
+    def _clip_only(self, chunk: np.ndarray, step: int) -> np.ndarray:
+        """Per-action projection onto the action box: non-finite -> 0 (gripper: previous), clip, gripper sign."""
+        a = np.array(chunk, dtype=np.float64)
+        prev = self.hist.grip
+        for i in range(len(a)):
+            g = a[i, 6]
+            a[i, :6] = np.where(np.isfinite(a[i, :6]), np.clip(a[i, :6], -1.0, 1.0), 0.0)
+            a[i, 6] = prev if (not np.isfinite(g) or g == 0) else (1.0 if g > 0 else -1.0)
+            prev = a[i, 6]
+        changed = _changed_rows(chunk, a)
+        if not changed:
+            return chunk
+        self._intervened(step, "clip", len(changed))
+        self._log({"step": step, "kind": "chunk", "chosen": "clip", "accepted": True, "why": "clip-only projection",
+                   "changed": [{"i": i, "before": _vec(chunk[i]), "after": _vec(a[i])} for i in changed],
+                   "extra_queries": 0})
+        return a
+
+    def _vote_only(self, chunk: np.ndarray, step: int, requery: Requery) -> np.ndarray:
+        """RoboMonkey-style baseline: re-query at every backbone query (within budget) and vote; no scoring."""
+        n = min(self.params.votes, self.budget.available(step))
+        if n <= 0:
+            self.budget.refused += 1
+            return chunk
+        samples = [np.asarray(chunk, dtype=np.float64)] + [np.asarray(requery(), dtype=np.float64) for _ in range(n)]
+        self.budget.spend(step, n)
+        out = vote(samples)
+        changed = _changed_rows(chunk, out)
+        if not changed:
+            return chunk
+        self._intervened(step, "vote", len(changed))
+        self._log({"step": step, "kind": "chunk", "chosen": f"vote{len(samples)}", "accepted": True,
+                   "why": "requery-only: vote over every query", "extra_queries": n,
+                   "changed": [{"i": i, "before": _vec(chunk[i]), "after": _vec(out[i])} for i in changed]})
+        return out
+
+
+def _vec_rows(chunk: np.ndarray) -> list[list[float | None]]:
+    return [_vec(row, 6) for row in np.asarray(chunk, dtype=np.float64)]
+
+
+def _changed_rows(before: np.ndarray, after: np.ndarray) -> list[int]:
+    b = np.asarray(before, dtype=np.float64)
+    a = np.asarray(after, dtype=np.float64)
+    if a.shape != b.shape:
+        return list(range(len(a)))
+    same = (a == b) | (np.isnan(a) & np.isnan(b))
+    return np.flatnonzero(~same.all(axis=1)).tolist()
+
+
+def _brief(ev: Eval) -> dict[str, Any]:
+    s = ev.summary()
+    return {"p": s["p"], "risk": s["risk"], "flagged": s["flagged"], "rules": s["rules"],
+            "centered": s["worst"]["centered"], "channels": s["worst"]["channels"]}
