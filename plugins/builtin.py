@@ -4,9 +4,14 @@ from __future__ import annotations
 
 from harness.hookspecs import hookimpl
 from plugins.baselines import RandomActions, Zero
+# Learned policies: these modules import no torch until a backbone is loaded, so `list` stays fast without extras.
+from plugins.lerobot_policy import LeRobotPolicy
+from plugins.openvla_oft import OpenVLAOFT
 
 
 @hookimpl
 def register_backbones(register) -> None:
     register(Zero)
     register(RandomActions)
+    register(LeRobotPolicy)
+    register(OpenVLAOFT)

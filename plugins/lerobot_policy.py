@@ -1,0 +1,172 @@
+"""`--backbone lerobot`: any LeRobot policy saved with `save_pretrained`, loaded and fed as lerobot-eval does.
+
+Loading goes through LeRobot's own API: `PreTrainedConfig.from_pretrained(dir)` (its `type` picks the class),
+`get_policy_class(type).from_pretrained(dir, config=...)`, and `make_pre_post_processors(config, pretrained_path=dir)`
+for the saved `policy_preprocessor.json` / `policy_postprocessor.json` pipelines (normalisation, devices, tokenisers).
+
+Each policy step is lerobot-eval's `rollout` step: the observation as `preprocess_observation` + `LiberoProcessorStep`
+make it (float32 CHW images in [0, 1], rotated 180 degrees; float32 8-D state; the task text), the preprocessor,
+`policy.select_action`, the postprocessor. Two query modes:
+
+- chunk (default when the policy looks at one observation, `n_obs_steps == 1`, and does no temporal ensembling):
+  at a query the policy's `select_action` computes its chunk and fills its own action queue; the backbone drains that
+  queue at once (`n_action_steps` calls, which only pop) and hands the whole chunk to the harness, so a guard can judge
+  it before it runs. The executed actions are exactly lerobot-eval's.
+- step (`query=step`, and automatically for `n_obs_steps > 1` or temporal ensembling, whose per-step observations a
+  chunk would skip): one `select_action` per environment step, chunk size 1, every frame rendered.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
+from harness.params import param
+from harness.rng import keyed_generator
+from plugins.checkpoint import missing_modules
+from plugins.lerobot_folder import STATE_KEY, TASK_KEY, FolderPlan, inspect_folder
+
+INSTALL_HINT = "pip install 'rcrm-harness[lerobot]'"
+
+
+@dataclass(frozen=True)
+class LeRobotParams:
+    path: str = param("", help="folder written by save_pretrained: config.json, model.safetensors, policy_*processor.json")
+    device: str = param("auto", choices=("auto", "cpu", "cuda"), help="torch device (auto: cuda when available)")
+    n_action_steps: int = param(0, lo=0, hi=10_000, help="actions executed per query; 0 = the checkpoint's own")
+    rename: tuple[str, ...] = param(
+        (), help="SOURCE:TARGET key renames, e.g. observation.images.image:observation.images.front (lerobot-eval --rename_map)"
+    )
+    query: str = param("auto", choices=("auto", "step"), help="auto: whole chunks where that is exact; step: one action per step")
+
+
+class LeRobotPolicy(Backbone):
+    name = "lerobot"
+    version = "1.0"
+    summary = "any LeRobot policy folder (ACT, diffusion, pi0, SmolVLA, ...), fed as lerobot-eval feeds LIBERO"
+    Params = LeRobotParams
+    extra = "lerobot"
+
+    @classmethod
+    def available(cls) -> str | None:
+        return missing_modules(("torch", "lerobot"), "lerobot")
+
+    @classmethod
+    def check_params(cls, params: LeRobotParams) -> None:
+        inspect_folder(params.path, params.rename, params.n_action_steps)
+
+    def __init__(self, params: LeRobotParams) -> None:
+        super().__init__(params)
+        self.plan: FolderPlan = inspect_folder(params.path, params.rename, params.n_action_steps)
+        self.step_mode = params.query == "step" or self.plan.n_obs_steps > 1 or self.plan.temporal_ensemble
+        self._facts: dict[str, Any] = {}
+
+    def load(self) -> None:
+        started = time.perf_counter()
+        try:
+            import torch
+            from lerobot.configs.policies import PreTrainedConfig
+            from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+        except ImportError as exc:
+            raise RuntimeError(f"lerobot cannot be imported ({exc}): {INSTALL_HINT}") from exc
+        from plugins.checkpoint import folder_digest, versions
+
+        folder = str(Path(self.params.path).expanduser().resolve())
+        device = self.params.device
+        if device == "auto":
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        config = PreTrainedConfig.from_pretrained(folder)
+        config.device = device
+        if self.params.n_action_steps:
+            config.n_action_steps = self.params.n_action_steps
+        policy = get_policy_class(config.type).from_pretrained(folder, config=config)
+        policy.eval()
+        overrides = self._processor_overrides(folder, device)
+        self.preprocessor, self.postprocessor = make_pre_post_processors(
+            config, pretrained_path=folder, preprocessor_overrides=overrides
+        )
+        self.torch = torch
+        self.policy = policy
+        self.n_action_steps = int(config.n_action_steps)
+        param0 = next(policy.parameters(), None)
+        self._facts = {
+            "policy_type": config.type,
+            "checkpoint": folder,
+            "checkpoint_digest": folder_digest(folder),
+            "device": device,
+            "dtype": str(param0.dtype).replace("torch.", "") if param0 is not None else None,
+            "parameters": int(sum(p.numel() for p in policy.parameters())),
+            "query_mode": "step" if self.step_mode else "chunk",
+            "n_action_steps": self.n_action_steps,
+            "n_obs_steps": self.plan.n_obs_steps,
+            "inputs": {key: camera for key, camera in self.plan.cameras.items()}
+            | ({self._key(STATE_KEY): "proprio (8-D)"} if self.plan.uses_state else {}),
+            "rename": self.plan.rename,
+            "processor_overrides": overrides,
+            "versions": versions("lerobot", "torch", "torchvision", "transformers", "diffusers", "numpy"),
+            "load_s": round(time.perf_counter() - started, 2),
+        }
+        print(
+            f"lerobot: loaded {config.type} from {folder} on {device} ({self._facts['query_mode']} queries, "
+            f"{self.n_action_steps} actions each)",
+            file=sys.stderr,
+        )
+
+    def _processor_overrides(self, folder: str, device: str) -> dict[str, Any]:
+        """lerobot-eval's overrides (device; its rename map replaces the saved one), for the steps the folder has."""
+        import json
+
+        names = {s.get("registry_name") for s in json.loads(Path(folder, "policy_preprocessor.json").read_text())["steps"]}
+        overrides: dict[str, Any] = {}
+        if "device_processor" in names:
+            overrides["device_processor"] = {"device": device}
+        if "rename_observations_processor" in names:
+            overrides["rename_observations_processor"] = {"rename_map": {}}
+        return overrides
+
+    def _key(self, key: str) -> str:
+        return self.plan.rename.get(key, key)
+
+    def spec(self) -> BackboneSpec:
+        cameras = tuple(dict.fromkeys(self.plan.cameras.values()))
+        chunk = 1 if self.step_mode else self.plan.n_action_steps
+        return BackboneSpec(chunk_size=chunk, cameras=cameras, privileged=False, proprio=self.plan.uses_state)
+
+    def reset(self, instruction: str, context: EpisodeContext) -> None:
+        self.instruction = instruction
+        self.policy.reset()
+        # Diffusion and flow policies draw noise from torch's global generator: seed it per episode so the same run
+        # repeats (the record's determinism), keyed like every other random choice in the harness.
+        seed = keyed_generator(context.seed, context.suite, context.task_id, context.init_index, "lerobot")
+        self.torch.manual_seed(int(seed.integers(0, 2**63 - 1)))
+
+    def batch(self, obs: Observation) -> dict[str, Any]:
+        """The observation as lerobot-eval hands it to the preprocessor (batch of one)."""
+        torch = self.torch
+        out: dict[str, Any] = {}
+        for key, camera in self.plan.cameras.items():
+            image = torch.from_numpy(np.ascontiguousarray(obs.images[camera]))
+            out[key] = image.permute(2, 0, 1).unsqueeze(0).contiguous().type(torch.float32) / 255
+        if self.plan.uses_state:
+            out[self._key(STATE_KEY)] = torch.from_numpy(np.asarray(obs.proprio, dtype=np.float32)).unsqueeze(0)
+        out[TASK_KEY] = [self.instruction]
+        return out
+
+    def act(self, obs: Observation) -> np.ndarray:
+        batch = self.preprocessor(self.batch(obs))
+        calls = 1 if self.step_mode else self.n_action_steps
+        actions = []
+        with self.torch.inference_mode():
+            for _ in range(calls):
+                action = self.postprocessor(self.policy.select_action(batch))
+                actions.append(action.detach().to("cpu", self.torch.float64).numpy().reshape(-1))
+        return np.stack(actions)
+
+    def describe(self) -> dict[str, Any]:
+        return dict(self._facts)
