@@ -6,8 +6,13 @@ has; records are real `EpisodeRecord`s with chosen outcomes. Outcomes are drawn 
 
 from __future__ import annotations
 
+import atexit
 import copy
+import functools
 import json
+import shutil
+import subprocess
+import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -88,3 +93,93 @@ def sweep_stress(name: str, severities: Iterable[int]) -> dict[str, list]:
 
 def read_json(path: Path) -> Any:
     return json.loads(Path(path).read_text())
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# One real tiny run shared by the report and video tests (module-level cache: fixtures imported into two test
+# modules would run twice).
+
+REAL_RUN_ARGS = ("--suite", "spatial", "--backbone", "zero", "--tasks", "0", "--episodes", "1", "--guard", "on",
+                 "--video", "1", "--max-steps", "20", "--workers", "1", "--no-progress")
+REAL_RUN_STEPS = 20
+
+
+@functools.cache
+def real_run() -> Path:
+    """A real paired LIBERO-Spatial run (zero backbone, task 0, init 0, `--guard on`, videos of both arms)."""
+    from tests.conftest import run_cli
+
+    root = Path(tempfile.mkdtemp(prefix="rcrm-report-real-"))
+    atexit.register(shutil.rmtree, root, True)
+    out = root / "run"
+    proc = run_cli(*REAL_RUN_ARGS, "--out", str(out), timeout=600)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    return out
+
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync", "--no-first-run", "--hide-scrollbars")
+
+
+def chromium(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    """Run headless Chromium with a throwaway profile."""
+    assert CHROMIUM is not None
+    with tempfile.TemporaryDirectory(prefix="rcrm-chromium-") as profile:
+        return subprocess.run([CHROMIUM, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", *args],
+                              capture_output=True, text=True, timeout=timeout)
+
+
+def independent_summary(records_path: Path, resamples: int = 10000) -> dict[str, Any]:
+    """Statistics recomputed from records.jsonl with json, numpy and statsmodels only (no harness code): the check
+    that the report's numbers are what the records say. Keeps the last attempt of each episode."""
+    from statsmodels.stats.contingency_tables import mcnemar
+    from statsmodels.stats.proportion import proportion_confint
+
+    last: dict[tuple, dict] = {}
+    for line in Path(records_path).read_text().splitlines():
+        r = json.loads(line)
+        key = (r["suite"], r["task_id"], r["init_index"], r["seed"], r["stress_id"], r["arm"])
+        if key not in last or r["attempt"] >= last[key]["attempt"]:
+            last[key] = r
+    out: dict[str, Any] = {}
+    for sid in dict.fromkeys(r["stress_id"] for r in last.values()):
+        recs = [r for r in last.values() if r["stress_id"] == sid]
+        entry: dict[str, Any] = {"arms": {}}
+        for arm in ("unguarded", "guarded"):
+            a = [r for r in recs if r["arm"] == arm]
+            if not a:
+                continue
+            k = sum(r["success"] for r in a)
+            entry["arms"][arm] = {"successes": k, "episodes": len(a),
+                                  "wilson": list(proportion_confint(k, len(a), alpha=0.05, method="wilson")),
+                                  "per_task": {}}
+            for t in sorted({r["task_id"] for r in a}):
+                at = [r for r in a if r["task_id"] == t]
+                kt = sum(r["success"] for r in at)
+                entry["arms"][arm]["per_task"][str(t)] = {
+                    "successes": kt, "episodes": len(at),
+                    "wilson": list(proportion_confint(kt, len(at), alpha=0.05, method="wilson"))}
+        if len(entry["arms"]) == 2:
+            u = {r["pair_key"]: r for r in recs if r["arm"] == "unguarded"}
+            g = {r["pair_key"]: r for r in recs if r["arm"] == "guarded"}
+            assert set(u) == set(g)
+            keys = sorted(u)
+            su = np.array([u[k]["success"] for k in keys], dtype=int)
+            sg = np.array([g[k]["success"] for k in keys], dtype=int)
+            tasks = np.array([u[k]["task_id"] for k in keys])
+            b, c = int(((sg == 1) & (su == 0)).sum()), int(((su == 1) & (sg == 0)).sum())
+            both = int(((sg == 1) & (su == 1)).sum())
+            table = np.array([[both, c], [b, len(keys) - both - b - c]])
+            p = mcnemar(table, exact=True).pvalue if b + c else 1.0
+            # percentile interval of a stratified paired bootstrap, drawn with numpy directly
+            rng = np.random.default_rng(0)
+            boots = np.zeros(resamples)
+            for t in np.unique(tasks):
+                d = (sg - su)[tasks == t].astype(float)
+                boots += len(d) / len(keys) * d[rng.integers(0, len(d), size=(resamples, len(d)))].mean(axis=1)
+            entry["paired"] = {"pairs": len(keys), "both_succeed": both, "guarded_only": b, "unguarded_only": c,
+                               "difference": (b - c) / len(keys), "mcnemar_p": float(p),
+                               "percentile": list(np.quantile(boots, [0.025, 0.975]))}
+        out[sid] = entry
+    return out

@@ -1,0 +1,306 @@
+"""summary.json statistics, `report`, `check` and `compare` on constructed run directories (records written as
+files), plus a headless-Chromium screenshot of a rendered report."""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from harness.cli import main as cli_main
+from harness.records import read_records
+from harness.runner import final_records
+from harness.summary import summarize
+from tests.conftest import run_cli
+from tests.report_runs import (
+    CHROMIUM,
+    chromium,
+    episode,
+    independent_summary,
+    manifest,
+    paired_records,
+    sweep_stress,
+    write_run,
+)
+
+TASKS = range(4)
+INITS = range(25)
+SEVERITIES = (1, 2, 3)
+
+
+class _Html(HTMLParser):
+    """Collects headings, embedded plots, video sources and table cells of a report."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.headings: list[str] = []
+        self.plots: dict[str, bytes] = {}
+        self.videos: list[str] = []
+        self.cells: list[str] = []
+        self._in: str | None = None
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag in ("h1", "h2", "h3", "td"):
+            self._in = tag
+            if tag != "td":
+                self.headings.append("")
+            else:
+                self.cells.append("")
+        if tag == "img" and a.get("src", "").startswith("data:image/png;base64,"):
+            self.plots[a["data-plot"]] = base64.b64decode(a["src"].split(",", 1)[1])
+        if tag == "video":
+            self.videos.append(a["src"])
+
+    def handle_endtag(self, tag):
+        if tag == self._in:
+            self._in = None
+
+    def handle_data(self, data):
+        if self._in in ("h1", "h2", "h3"):
+            self.headings[-1] += data
+        elif self._in == "td":
+            self.cells[-1] += data
+
+
+def parse_report(path: Path) -> _Html:
+    p = _Html()
+    p.feed(path.read_text())
+    return p
+
+
+@pytest.fixture(scope="module")
+def sweep_run(tmp_path_factory) -> Path:
+    """A paired run with a clean condition and a three-level severity sweep, guard rescuing more as stress grows."""
+    rng = np.random.default_rng(2026)
+    recs = paired_records(rng, tasks=TASKS, inits=INITS, p_unguarded=lambda t: 0.5 + 0.1 * t, rescue=0.05, harm=0.02,
+                          run_id="sweep")
+    for s in SEVERITIES:
+        recs += paired_records(rng, tasks=TASKS, inits=INITS, p_unguarded=lambda t, s=s: max(0.05, 0.8 - 0.2 * s),
+                               rescue=0.15 * s, harm=0.05, stress_id=f"action_noise@{s}", run_id="sweep")
+    m = manifest("sweep", tasks=TASKS, inits=INITS, stress=sweep_stress("action_noise", SEVERITIES))
+    return write_run(tmp_path_factory.mktemp("sweep") / "sweep", recs, m)
+
+
+def _clean_run(directory: Path, *, harm: float, rescue: float, seed_rng: int, guard: str = "identity",
+               inits=range(50)) -> Path:
+    rng = np.random.default_rng(seed_rng)
+    recs = paired_records(rng, tasks=range(5), inits=inits, p_unguarded=lambda t: 0.7, rescue=rescue, harm=harm,
+                          run_id=directory.name, guard=guard)
+    return write_run(directory, recs, manifest(directory.name, tasks=range(5), inits=inits))
+
+
+# -- summary.json -------------------------------------------------------------------------------------------------
+
+
+def test_summary_keeps_old_keys_and_adds_statistics(sweep_run):
+    s = summarize(final_records(read_records(sweep_run / "records.jsonl")))
+    entry = s["conditions"]["none"]
+    for arm in ("unguarded", "guarded"):
+        assert {"successes", "episodes", "errors", "per_task", "wilson", "success_rate"} <= set(entry["arms"][arm])
+        assert set(entry["arms"][arm]["per_task"]) == {"0", "1", "2", "3"}
+    p = entry["paired"]
+    assert {"pairs", "both_succeed", "guarded_only", "unguarded_only", "neither", "difference", "unpaired"} <= set(p)
+    assert p["pairs"] == 100 and p["unpaired"] == []
+    assert p["bootstrap"]["n_resamples"] == 10000 and p["bootstrap"]["method"] == "bootstrap"
+    lo, hi = p["bootstrap"]["bca"]
+    assert lo <= p["difference"] <= hi
+    assert set(p["mcnemar"]) >= {"p_two_sided", "p_guarded_better", "p_guarded_worse", "p_holm"}
+    # Holm over the four conditions: each adjusted p is at least its raw p and the family is listed
+    assert s["stats"]["holm_family"] == ["none"] + [f"action_noise@{k}" for k in SEVERITIES]
+    for e in s["conditions"].values():
+        assert e["paired"]["mcnemar"]["p_holm"] >= e["paired"]["mcnemar"]["p_two_sided"]
+    assert [x["severity"] for x in s["sweeps"]["action_noise"]] == list(SEVERITIES)
+    assert s["conditions"]["action_noise@2"]["stress"] == {"label": "action_noise", "severity": 2,
+                                                           "parts": [["action_noise", 2]]}
+    cost = entry["arms"]["guarded"]["guard_cost"]
+    assert cost["interventions"]["reported"] == 100
+    # the summary is a pure function of the records: computing it twice gives the same JSON
+    again = summarize(final_records(read_records(sweep_run / "records.jsonl")))
+    assert json.dumps(again, sort_keys=True) == json.dumps(s, sort_keys=True)
+
+
+def test_summary_matches_an_independent_computation(sweep_run):
+    s = summarize(final_records(read_records(sweep_run / "records.jsonl")))
+    ref = independent_summary(sweep_run / "records.jsonl")
+    assert set(s["conditions"]) == set(ref)
+    for sid, r in ref.items():
+        e = s["conditions"][sid]
+        for arm, ra in r["arms"].items():
+            assert e["arms"][arm]["successes"] == ra["successes"] and e["arms"][arm]["episodes"] == ra["episodes"]
+            assert e["arms"][arm]["wilson"] == pytest.approx(ra["wilson"], abs=1e-10)
+            for t, rt in ra["per_task"].items():
+                assert e["arms"][arm]["per_task"][t]["successes"] == rt["successes"]
+                assert e["arms"][arm]["per_task"][t]["wilson"] == pytest.approx(rt["wilson"], abs=1e-10)
+        p, rp = e["paired"], r["paired"]
+        for key in ("pairs", "both_succeed", "guarded_only", "unguarded_only"):
+            assert p[key] == rp[key], key
+        assert p["difference"] == pytest.approx(rp["difference"])
+        assert p["mcnemar"]["p_two_sided"] == pytest.approx(rp["mcnemar_p"], rel=1e-9)
+        # separate random streams: percentile endpoints agree to Monte Carlo error (pairs of 100: steps of 0.01)
+        assert p["bootstrap"]["percentile"] == pytest.approx(rp["percentile"], abs=0.011)
+
+
+def test_a_missing_partner_is_an_error(tmp_path, capsys):
+    recs = [episode(0, i, arm, True) for i in range(4) for arm in ("unguarded", "guarded")][:-1]
+    run = write_run(tmp_path / "torn", recs, manifest("torn", tasks=[0], inits=range(4)))
+    p = summarize(recs)["conditions"]["none"]["paired"]
+    assert p["unpaired"] == ["libero_spatial|t0|i3|s0|none"] and "no partner" in p["error"]
+    assert p["difference"] is None and "bootstrap" not in p
+    assert cli_main(["check", str(run), "--non-regression"]) == 2
+    assert "no partner" in capsys.readouterr().err
+
+
+# -- check --------------------------------------------------------------------------------------------------------
+
+
+def test_check_exits_1_on_a_regression_and_0_otherwise(tmp_path, capsys):
+    bad = _clean_run(tmp_path / "bad", harm=0.2, rescue=0.0, seed_rng=1)
+    good = _clean_run(tmp_path / "good", harm=0.0, rescue=0.02, seed_rng=2)
+    proc = run_cli("check", str(bad), "--non-regression", "--margin", "0.02")
+    assert proc.returncode == 1, proc.stderr
+    lines = proc.stdout.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("FAIL non-regression") and "BCa interval [" in lines[0]
+    assert cli_main(["check", str(good), "--non-regression"]) == 0
+    out = capsys.readouterr().out.strip()
+    assert out.startswith("PASS non-regression (none, 250 pairs)") and "> -0.02" in out
+    # the verdict is the summary's: the interval printed is the one summary.json would carry
+    s = summarize(final_records(read_records(good / "records.jsonl")))
+    lo, hi = s["conditions"]["none"]["paired"]["bootstrap"]["bca"]
+    assert f"[{lo:+.4f}, {hi:+.4f}]" in out
+    # a looser margin can flip the verdict of the regressed run only if its lower bound is above it
+    ni = summarize(final_records(read_records(bad / "records.jsonl")))["conditions"]["none"]["paired"]["non_inferiority"]
+    assert ni["lower"] < -0.02 and not ni["passes"]
+
+
+def test_check_refuses_what_it_cannot_judge(tmp_path, capsys):
+    unguarded = write_run(tmp_path / "u", [episode(0, i, "unguarded", True) for i in range(3)],
+                          manifest("u", tasks=[0], inits=range(3), guard=None))
+    assert cli_main(["check", str(unguarded), "--non-regression"]) == 2
+    assert "--guard on" in capsys.readouterr().err
+    assert cli_main(["check", str(unguarded)]) == 2
+    assert cli_main(["check", str(tmp_path / "nothing"), "--non-regression"]) == 2
+
+
+# -- compare ------------------------------------------------------------------------------------------------------
+
+
+def test_compare_pairs_two_guard_variants(tmp_path):
+    a = _clean_run(tmp_path / "a", harm=0.0, rescue=0.0, seed_rng=3, inits=range(20))
+    b = _clean_run(tmp_path / "b", harm=0.0, rescue=0.5, seed_rng=3, inits=range(20))
+    mb = json.loads((b / "manifest.json").read_text())
+    mb["protocol"]["guard"] = "rcrm"
+    mb["protocol"]["guard_opts"] = {"variant": "no-rule"}
+    (b / "manifest.json").write_text(json.dumps(mb))
+    out = tmp_path / "cmp.json"
+    proc = run_cli("compare", str(a), str(b), "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(out.read_text())
+    c = result["conditions"]["none"]
+    # same generator seed for both constructions: identical unguarded arms, B's guard rescues failures only
+    assert c["a_only"] == 0 and c["b_only"] > 0 and c["pairs"] == 100
+    assert result["unguarded_agreement"] == {"pairs": 100, "success_differs": 0, "digest_differs": 0}
+    assert c["bootstrap"]["difference"] == pytest.approx(c["b_only"] / 100)
+    assert "none: A " in proc.stdout and "A/A" in proc.stdout
+
+
+@pytest.mark.parametrize("change,expected", [
+    (lambda p: p.update(seed=1), "seed: 0 vs 1"),
+    (lambda p: p.update(backbone_version="2.0"), "backbone_version: '1.0' vs '2.0'"),
+    (lambda p: p.update(max_steps=100), "max_steps: 220 vs 100"),
+    (lambda p: p["versions"].update(mujoco="3.3.3"), "versions:"),
+    (lambda p: p.update(stress={"none": [], "action@1": [{"name": "action", "params": {"sigma": 0.1}}]}), "stress:"),
+])
+def test_compare_refuses_mismatched_protocols(tmp_path, capsys, change, expected):
+    a = _clean_run(tmp_path / "a", harm=0.0, rescue=0.0, seed_rng=4, inits=range(5))
+    b = _clean_run(tmp_path / "b", harm=0.0, rescue=0.0, seed_rng=4, inits=range(5))
+    mb = json.loads((b / "manifest.json").read_text())
+    change(mb["protocol"])
+    (b / "manifest.json").write_text(json.dumps(mb))
+    assert cli_main(["compare", str(a), str(b)]) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and "the protocol differs" in lines[0] and expected in lines[0], lines
+    assert captured.out == ""
+
+
+# -- report -------------------------------------------------------------------------------------------------------
+
+
+def _expected_plots(run_id: str, conditions: list[str]) -> set[str]:
+    slug = lambda x: "".join(ch if ch.isalnum() else "-" for ch in x).strip("-")  # noqa: E731
+    return ({f"forest-{slug(run_id)}", f"guard-cost-{slug(run_id)}", f"robustness-{slug(run_id)}-action-noise"}
+            | {f"tasks-{slug(run_id)}-{slug(c)}" for c in conditions})
+
+
+@pytest.fixture(scope="module")
+def sweep_report(sweep_run) -> Path:
+    assert cli_main(["report", str(sweep_run)]) == 0
+    return sweep_run / "report.html"
+
+
+def test_report_renders_every_section_and_plot(sweep_run, sweep_report):
+    html = parse_report(sweep_report)
+    conditions = ["none"] + [f"action_noise@{k}" for k in SEVERITIES]
+    assert set(html.plots) == _expected_plots("sweep", conditions)
+    for name, png in html.plots.items():
+        img = Image.open(io.BytesIO(png))
+        assert img.format == "PNG" and img.width > 200 and img.height > 100, name
+        colours = np.unique(np.asarray(img.convert("RGB")).reshape(-1, 3), axis=0)
+        assert len(colours) > 20, f"{name} looks blank"
+    for heading in ("Non-regression on the clean condition", "Paired difference (guarded - unguarded)",
+                    "Discordant pairs", "Success per arm per task", "Guard interventions and cost",
+                    "Robustness curves", "Manifest", "Protocol constants", "Versions"):
+        assert heading in html.headings, heading
+    text = sweep_report.read_text()
+    assert "<script" not in text and "http://" not in text and "https://" not in text  # self-contained
+    md = (sweep_run / "report.md").read_text()
+    for name in html.plots:
+        assert f"(report_plots/{name}.png)" in md and (sweep_run / "report_plots" / f"{name}.png").exists()
+
+
+def test_report_numbers_are_the_records_numbers(sweep_run, sweep_report):
+    ref = independent_summary(sweep_run / "records.jsonl")
+    cells = set(parse_report(sweep_report).cells)
+    md = (sweep_run / "report.md").read_text()
+    for sid, r in ref.items():
+        for arm, ra in r["arms"].items():
+            k, n = ra["successes"], ra["episodes"]
+            lo, hi = ra["wilson"]
+            cell = f"{k}/{n} = {100 * k / n:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}]"
+            assert cell in cells and cell in md, (sid, arm, cell)
+        p = r["paired"]
+        assert f"{100 * p['difference']:+.1f} pp" in cells
+        pv = p["mcnemar_p"]
+        assert (f"{pv:.2g}" if pv < 0.001 else f"{pv:.3f}") in cells
+
+
+def test_combined_report_for_several_runs(tmp_path, sweep_run):
+    other = _clean_run(tmp_path / "other", harm=0.0, rescue=0.1, seed_rng=5, inits=range(10))
+    out = tmp_path / "combined"
+    assert cli_main(["report", str(sweep_run), str(other), "--out", str(out)]) == 0
+    html = parse_report(out / "report.html")
+    assert "forest-all" in html.plots
+    assert {"Run sweep", "Run other"} <= set(html.headings)
+    assert not (other / "report.html").exists()  # --out writes one report, not one per run
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (Debian package `chromium`)")
+def test_report_screenshot_in_headless_chromium(sweep_report, tmp_path):
+    shot = tmp_path / "shot.png"
+    proc = chromium("--window-size=1280,2400", f"--screenshot={shot}", sweep_report.as_uri())
+    assert shot.exists(), proc.stderr[-2000:]
+    img = Image.open(shot).convert("RGB")
+    assert img.size == (1280, 2400)
+    pixels = np.asarray(img).reshape(-1, 3).astype(int)
+    # The guarded arm's colour (tab:blue, 31,119,180) only appears in the plots: finding it proves the embedded
+    # PNGs were decoded and drawn, not just the tables.
+    blue = np.all(np.abs(pixels - [31, 119, 180]) <= 8, axis=1).sum()
+    assert blue > 500, blue
+    assert (pixels.std(axis=0) > 20).all()  # not a blank page

@@ -1,0 +1,75 @@
+"""A real paired LIBERO-Spatial run through the CLI (zero backbone, `--guard on`, videos), reported, checked and
+compared; its report's numbers are checked against an independent computation from records.jsonl."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import run_cli
+from tests.report_runs import independent_summary, real_run
+from tests.test_report import parse_report
+
+
+@pytest.fixture(scope="module")
+def reported() -> Path:
+    run = real_run()
+    proc = run_cli("report", str(run))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return run
+
+
+def test_real_run_summary_matches_records(reported):
+    summary = json.loads((reported / "summary.json").read_text())  # written by `run` itself
+    ref = independent_summary(reported / "records.jsonl")
+    assert set(summary["conditions"]) == set(ref) == {"none"}
+    e, r = summary["conditions"]["none"], ref["none"]
+    for arm in ("unguarded", "guarded"):
+        assert e["arms"][arm]["successes"] == r["arms"][arm]["successes"]
+        assert e["arms"][arm]["episodes"] == r["arms"][arm]["episodes"] == 1
+        assert e["arms"][arm]["wilson"] == pytest.approx(r["arms"][arm]["wilson"], abs=1e-10)
+    p = e["paired"]
+    assert (p["pairs"], p["guarded_only"], p["unguarded_only"]) == (1, 0, 0)
+    assert p["difference"] == r["paired"]["difference"] == 0.0
+    assert p["mcnemar"]["p_two_sided"] == pytest.approx(r["paired"]["mcnemar_p"])
+    assert p["bootstrap"]["percentile"] == pytest.approx(r["paired"]["percentile"])
+    # the guard's cost is what its records report (whichever guard `--guard on` picks)
+    records = [json.loads(line) for line in (reported / "records.jsonl").read_text().splitlines()]
+    reports = [r["guard_report"] for r in records if r["arm"] == "guarded"]
+    cost = e["arms"]["guarded"]["guard_cost"]
+    assert cost["episodes_with_report"] == len(reports) == 1
+    if "interventions" in reports[0]:
+        assert cost["interventions"]["total"] == reports[0]["interventions"]
+
+
+def test_real_run_report_shows_everything(reported):
+    html = parse_report(reported / "report.html")
+    assert {"forest-run", "tasks-run-none", "guard-cost-run"} == set(html.plots)
+    for heading in ("Non-regression on the clean condition", "Paired difference (guarded - unguarded)",
+                    "Discordant pairs", "Success per arm per task", "Guard interventions and cost", "Videos",
+                    "Manifest"):
+        assert heading in html.headings, heading
+    # videos of both arms, linked relative to the report, and present
+    assert sorted(html.videos) == ["videos/none_t0_i0_guarded.mp4", "videos/none_t0_i0_unguarded.mp4"]
+    for src in html.videos:
+        assert (reported / src).stat().st_size > 1000
+    ref = independent_summary(reported / "records.jsonl")["none"]
+    lo, hi = ref["arms"]["unguarded"]["wilson"]
+    assert f"0/1 = 0.0% [{100 * lo:.1f}, {100 * hi:.1f}]" in html.cells
+    md = (reported / "report.md").read_text()
+    assert "max_steps 20 overrides the suite's official budget" in md  # the short wiring budget is called out
+    manifest = json.loads((reported / "manifest.json").read_text())
+    guard = manifest["guard"]
+    assert "backbone zero 1.0" in md and f"guard {guard['name']} {guard['version']}" in md
+    assert f"| guard privileged | {bool(guard['privileged'])} |" in md and "| mujoco | 3.3.2 |" in md
+
+
+def test_real_run_check_and_compare(reported):
+    proc = run_cli("check", str(reported), "--non-regression")
+    assert proc.returncode == 0 and proc.stdout.startswith("PASS non-regression (none, 1 pairs)"), proc.stdout
+    proc = run_cli("compare", str(reported), str(reported))
+    assert proc.returncode == 0, proc.stderr
+    assert "A/A: the unguarded arms differ in 0 of 1 pairs' success and 0 pairs' executed actions" in proc.stdout
