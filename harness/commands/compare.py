@@ -58,7 +58,7 @@ def main(args: argparse.Namespace) -> int:
     if args.resamples < 100:
         raise UsageError(f"--resamples {args.resamples}: use at least 100")
     try:
-        a, b = load_run(args.run_a, n_resamples=100), load_run(args.run_b, n_resamples=100)
+        a, b = load_run(args.run_a, with_summary=False), load_run(args.run_b, with_summary=False)
     except RunDirError as exc:
         raise UsageError(str(exc)) from None
     diffs = protocol_differences(comparable_protocol(a.protocol), comparable_protocol(b.protocol))

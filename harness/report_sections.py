@@ -1,0 +1,324 @@
+"""The report's sections for one run, each a function from the run's summary and manifest to blocks.
+
+Every number is read from the summary (`harness.summary.summarize` of the final records); nothing is recomputed
+here except Holm's adjustment, whose family is the whole report (it can span several runs).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from harness import plots
+from harness.report_blocks import (
+    Details,
+    Grid,
+    Heading,
+    Image,
+    Para,
+    Report,
+    Table,
+    Video,
+    interval,
+    pct,
+    pp,
+    pvalue,
+    rate_cell,
+)
+from harness.video import video_path
+
+if TYPE_CHECKING:
+    from harness.report import RunData
+
+ARMS = ("unguarded", "guarded")
+
+
+def condition_label(stress_id: str) -> str:
+    return "clean (no stress)" if stress_id == "none" else stress_id
+
+
+def forest_row(label: str, entry: dict[str, Any], p_adj: float | None) -> plots.ForestRow:
+    b = entry["paired"]["bootstrap"]
+    lo, hi = b["interval"]
+    note = f"p_Holm {pvalue(p_adj)}" if p_adj is not None else ""
+    return plots.ForestRow(label, b["difference"], lo, hi, b["percentile"][0], b["percentile"][1], note)
+
+
+def run_sections(report: Report, run: RunData, out_dir: Path, margin: float, p_holm: dict, family: str,
+                 multi: bool) -> None:
+    """Append every section of one run. `p_holm[(run_id, stress_id)]` is the report-wide adjusted p value."""
+    h = 2
+    if multi:
+        report.add(Heading(2, f"Run {run.run_id}"))
+        h = 3
+    report.add(Para(overview(run)), *[Para(w, "warning") for w in warnings(run)])
+    verdict(report, run, h)
+    paired_sections(report, run, h, margin, p_holm, family)
+    task_sections(report, run, h)
+    cost_section(report, run, h)
+    sweep_sections(report, run, h)
+    video_section(report, run, h, out_dir)
+    manifest_sections(report, run, h)
+
+
+def verdict(report: Report, run: RunData, h: int) -> None:
+    clean = run.summary["conditions"].get("none", {}).get("paired")
+    if not clean or not clean.get("non_inferiority"):
+        return
+    ni = clean["non_inferiority"]
+    word = "PASS" if ni["passes"] else "FAIL"
+    report.add(Heading(h, "Non-regression on the clean condition"),
+               Para(f"{word}: guarded - unguarded = {pp(ni['difference'])}, {int(100 * ni['confidence'])}% "
+                    f"{ni['interval_method']} interval {interval(ni['lower'], ni['upper'], True)} pp; passes when "
+                    f"the lower bound is above -{100 * ni['margin']:.1f} pp (margin {ni['margin']:g}).",
+                    "verdict-pass" if ni["passes"] else "verdict-fail"))
+
+
+def paired_sections(report: Report, run: RunData, h: int, margin: float, p_holm: dict, family: str) -> None:
+    """The paired-difference table and forest plot, and the discordant-pair tables."""
+    conds = run.summary["conditions"]
+    paired = [(sid, e) for sid, e in conds.items() if "paired" in e]
+    if not paired:
+        return
+    report.add(Heading(h, "Paired difference (guarded - unguarded)"))
+    rows, forest, resamples = [], [], "-"
+    for sid, e in paired:
+        p = e["paired"]
+        if p.get("error"):
+            rows.append([condition_label(sid), _sev(e), str(p["pairs"])] + ["-"] * 8 + ["error: " + p["error"]])
+            continue
+        b, mc, ni = p["bootstrap"], p["mcnemar"], p["non_inferiority"]
+        resamples = f"{b['n_resamples']:,}"
+        adj = p_holm.get((run.run_id, sid))
+        rows.append([
+            condition_label(sid), _sev(e), str(p["pairs"]),
+            pct(e["arms"]["unguarded"]["success_rate"]), pct(e["arms"]["guarded"]["success_rate"]),
+            pp(b["difference"]), interval(*(b["bca"] or [None, None]), signed=True),
+            interval(*b["percentile"], signed=True), pvalue(mc["p_two_sided"]), pvalue(mc["p_guarded_better"]),
+            pvalue(adj), "pass" if ni["passes"] else "FAIL",
+        ])
+        forest.append(forest_row(condition_label(sid), e, adj))
+    report.add(Table(["condition", "severity", "pairs", "unguarded", "guarded", "difference", "95% BCa (pp)",
+                      "95% percentile (pp)", "McNemar p", "p (guarded better)", "Holm p",
+                      f"non-inferior (margin {margin:g})"], rows,
+                     f"Bootstrap: {resamples} resamples of init states within each task, both arms with one index. "
+                     f"McNemar: exact binomial on discordant pairs. {family}."))
+    if forest:
+        report.add(Image(f"forest-{slug(run.run_id)}", plots.forest_plot(forest, margin),
+                         "forest plot of the paired differences"))
+    report.add(Heading(h, "Discordant pairs"))
+    headers = ["condition", "tasks", "pairs", "both succeed", "guarded only", "unguarded only", "neither"]
+    rows, task_rows = [], []
+    for sid, e in paired:
+        p = e["paired"]
+        rows.append([condition_label(sid), "all"] + _table_counts(p))
+        task_rows += [[condition_label(sid), f"task {t}"] + _table_counts(d) for t, d in (p.get("per_task") or {}).items()]
+    report.add(Table(headers, rows, "Only the discordant pairs (guarded only, unguarded only) carry information "
+                                    "about the difference; McNemar tests whether they split evenly."))
+    if task_rows:
+        report.add(Details("Discordant pairs per task", [Table(headers, task_rows)]))
+
+
+def task_sections(report: Report, run: RunData, h: int) -> None:
+    """Success per arm per task: one plot per condition side by side, the tables collapsed below."""
+    report.add(Heading(h, "Success per arm per task"))
+    task_plots, task_tables = [], []
+    for sid, e in run.summary["conditions"].items():
+        arms = [a for a in ARMS if a in e["arms"]]
+        tasks = sorted({t for a in arms for t in e["arms"][a]["per_task"]}, key=int)
+        rows = []
+        for t in tasks:
+            name = next(e["arms"][a]["per_task"][t]["task_name"] for a in arms if t in e["arms"][a]["per_task"])
+            rows.append([t, name] + [rate_cell(e["arms"][a]["per_task"].get(t)) for a in arms])
+        rows.append(["all", ""] + [rate_cell(e["arms"][a]) for a in arms])
+        task_tables += [Heading(h + 1, condition_label(sid)),
+                        Table(["task", "name"] + [f"{a} (95% Wilson)" for a in arms], rows)]
+        series = {a: [plots.RatePoint(i, c["success_rate"], *c["wilson"])
+                      for i, t in enumerate(tasks) if (c := e["arms"][a]["per_task"].get(t)) and c["episodes"]]
+                  for a in arms}
+        task_plots.append(Image(f"tasks-{slug(run.run_id)}-{slug(sid)}",
+                                plots.task_success_plot(series, tasks, condition_label(sid)),
+                                f"success per task, {condition_label(sid)}"))
+    report.add(Grid(task_plots), Details("Success per task: tables (k/n, rate, 95% Wilson interval)", task_tables))
+
+
+def cost_section(report: Report, run: RunData, h: int) -> None:
+    """Guard interventions, extra queries and added latency (from guard_report), and measured per-episode cost."""
+    rows, labels, iv_means, eq_means = [], [], [], []
+    for sid, e in run.summary["conditions"].items():
+        g = e["arms"].get("guarded")
+        if not g:
+            continue
+        c = g.get("guard_cost") or {}
+        pc = e.get("paired", {}).get("cost", {})
+        iv, eq, lat = (c.get(k, {}) for k in ("interventions", "extra_queries", "added_latency_s"))
+        rows.append([
+            condition_label(sid), ", ".join(g["guards"]) or "-", str(g["episodes"]),
+            _num(iv.get("total")), _num(iv.get("mean"), 2), str(iv.get("episodes_nonzero", "-")),
+            _num(eq.get("total")), _num(eq.get("mean"), 2), _num(lat.get("mean"), 3),
+            _num(pc.get("backbone_queries_per_episode"), 1, signed=True),
+            _num(pc.get("wall_s_per_episode"), 2, signed=True),
+        ])
+        if c:
+            labels.append(condition_label(sid))
+            iv_means.append(iv.get("mean") or 0.0)
+            eq_means.append(eq.get("mean") or 0.0)
+    if not rows:
+        return
+    report.add(Heading(h, "Guard interventions and cost"),
+               Table(["condition", "guard", "episodes", "interventions", "per episode", "episodes with any",
+                      "extra queries", "per episode", "added latency s/episode",
+                      "backbone queries/episode vs unguarded", "wall s/episode vs unguarded"], rows,
+                     "From the guarded records' guard_report (interventions, extra_queries, added_latency_s), and "
+                     "the measured difference in backbone queries and wall time per episode."))
+    if labels:
+        report.add(Image(f"guard-cost-{slug(run.run_id)}", plots.guard_cost_plot(labels, iv_means, eq_means),
+                         "guard interventions and extra queries per episode"))
+
+
+def sweep_sections(report: Report, run: RunData, h: int) -> None:
+    """A robustness curve (success against severity per arm, and the paired difference) per swept stressor."""
+    sweeps = run.summary.get("sweeps") or {}
+    if not sweeps:
+        return
+    conds = run.summary["conditions"]
+    report.add(Heading(h, "Robustness curves"))
+    for label, points in sweeps.items():
+        entries = [(p["severity"], p["stress_id"], conds[p["stress_id"]]) for p in points]
+        series = {}
+        for a in ARMS:
+            pts = [plots.RatePoint(sev, c["success_rate"], *c["wilson"])
+                   for sev, _, e in entries if (c := e["arms"].get(a)) and c["episodes"]]
+            if pts:
+                series[a] = pts
+        diffs = [forest_row(str(sev), e, None) for sev, _, e in entries if e.get("paired", {}).get("bootstrap")]
+        rows = [[str(sev), sid] + [rate_cell(e["arms"].get(a)) for a in ARMS] + [_diff_cell(e)]
+                for sev, sid, e in entries]
+        report.add(Heading(h + 1, label),
+                   Table(["severity", "condition", "unguarded", "guarded", "difference [95% CI]"], rows))
+        if diffs and len(diffs) == len(entries):
+            report.add(Image(f"robustness-{slug(run.run_id)}-{slug(label)}",
+                             plots.robustness_plot(series, diffs, [sev for sev, _, _ in entries],
+                                                   f"{label}: success against severity"),
+                             f"robustness curve, {label}"))
+
+
+def video_section(report: Report, run: RunData, h: int, out_dir: Path) -> None:
+    videos = []
+    for r in run.records:
+        path = video_path(run.directory, r.stress_id, r.task_id, r.init_index, r.arm)
+        if path.exists():
+            outcome = "error" if r.error else ("success" if r.success else "failure")
+            videos.append(Video(os.path.relpath(path, out_dir),
+                                f"{condition_label(r.stress_id)}, task {r.task_id}, init {r.init_index}, {r.arm}: "
+                                f"{outcome} after {r.steps} steps"))
+    if videos:
+        report.add(Heading(h, "Videos"), *videos)
+
+
+def manifest_sections(report: Report, run: RunData, h: int) -> None:
+    m, proto = run.manifest, run.protocol
+    bb = m.get("backbone", {})
+    guard = m.get("guard")
+    git = m.get("git", {})
+    spec = (bb.get("loaded") or {}).get("spec") or {}
+    rows = [
+        ["command", " ".join(m.get("command", []))],
+        ["run id", run.run_id],
+        ["harness", f"{m.get('harness_version')} (git {str(git.get('commit'))[:12]}{', dirty' if git.get('dirty') else ''})"],
+        ["backbone", f"{bb.get('name')} {bb.get('version')} from {_origin(bb.get('origin'))}; options {bb.get('options') or {}}"],
+        ["backbone privileged", str(bool(spec.get("privileged")))],
+        ["guard", "none (unguarded only)" if not guard else
+         f"{guard.get('name')} {guard.get('version')} from {_origin(guard.get('origin'))}; options {guard.get('options') or {}}"],
+        ["guard privileged", "-" if not guard else str(bool(guard.get("privileged")))],
+        ["records say privileged", str(any(r.privileged for r in run.records))],
+        ["seed", str(proto.get("seed"))],
+        ["tasks / init states", f"{len(proto.get('tasks', []))} tasks {_span(proto.get('tasks'))}, "
+                                f"{len(proto.get('inits', []))} init states {_span(proto.get('inits'))}"],
+        ["calibration", str(proto.get("calibration"))],
+        ["host", ", ".join(f"{k} {v}" for k, v in (m.get("host") or {}).items() if v is not None)],
+    ]
+    constants = m.get("protocol_constants") or {}
+    versions = m.get("versions") or {}
+    report.add(Heading(h, "Manifest"), Table(["", ""], rows),
+               Heading(h + 1, "Protocol constants"),
+               Table(["protocol constant", "value"], [[k, _short(v)] for k, v in sorted(constants.items())]
+                     + [["max_steps (this run)", str(proto.get("max_steps"))],
+                        ["official max_steps", str(proto.get("official_max_steps", True))]]),
+               Heading(h + 1, "Versions"),
+               Table(["package", "version"], [[k, str(v)] for k, v in versions.items() if v is not None]))
+    if m.get("stress"):
+        report.add(Heading(h + 1, "Stress conditions"),
+                   Table(["stress condition", "stressors (name, version, severity, parameters)"],
+                         [[sid, _short(desc)] for sid, desc in m["stress"].items()]))
+
+
+def overview(run: RunData) -> str:
+    m, proto, recs = run.manifest, run.protocol, run.records
+    guard = m.get("guard")
+    arms = sorted({r.arm for r in recs}, key=ARMS.index)
+    return (f"Suite {proto.get('suite')}, backbone {proto.get('backbone')} {proto.get('backbone_version')}, "
+            f"guard {guard['name'] + ' ' + str(guard.get('version')) if guard else 'none'}; "
+            f"{len(recs)} episodes ({', '.join(arms)}), {len(run.summary['conditions'])} stress condition(s), "
+            f"max_steps {proto.get('max_steps')}, seed {proto.get('seed')}.")
+
+
+def warnings(run: RunData) -> list[str]:
+    out = []
+    proto = run.protocol
+    if proto.get("official_max_steps") is False:
+        out.append(f"max_steps {proto.get('max_steps')} overrides the suite's official budget: these numbers are not "
+                   "comparable with published LIBERO results.")
+    errors = [r for r in run.records if r.error]
+    if errors:
+        kinds = sorted({r.error["type"] for r in errors if r.error})
+        out.append(f"{len(errors)} episode(s) ended with an error ({', '.join(kinds)}); they count as failures.")
+    for sid, e in run.summary["conditions"].items():
+        if e.get("paired", {}).get("error"):
+            out.append(f"{sid}: {e['paired']['error']}")
+    if any(r.privileged for r in run.records):
+        out.append("Some episodes are privileged: the backbone or guard read simulator state a real robot lacks.")
+    return out
+
+
+def slug(text: str) -> str:
+    return "".join(ch if ch.isalnum() else "-" for ch in text).strip("-") or "x"
+
+
+def _table_counts(d: dict[str, Any]) -> list[str]:
+    return [str(d[k]) for k in ("pairs", "both_succeed", "guarded_only", "unguarded_only", "neither")]
+
+
+def _diff_cell(entry: dict[str, Any]) -> str:
+    b = entry.get("paired", {}).get("bootstrap")
+    return "-" if not b else f"{pp(b['difference'])} {interval(*b['interval'], signed=True)}"
+
+
+def _sev(entry: dict[str, Any]) -> str:
+    sev = entry.get("stress", {}).get("severity")
+    return "-" if sev is None else str(sev)
+
+
+def _num(x: Any, digits: int = 0, signed: bool = False) -> str:
+    if x is None:
+        return "-"
+    return f"{x:+.{digits}f}" if signed else f"{x:.{digits}f}"
+
+
+def _origin(origin: Any) -> str:
+    if not isinstance(origin, dict):
+        return str(origin)
+    return f"{origin.get('distribution') or origin.get('module')} {origin.get('version') or ''}".strip()
+
+
+def _span(xs: list[int] | None) -> str:
+    if not xs:
+        return ""
+    return f"({xs[0]}..{xs[-1]})" if xs == list(range(xs[0], xs[-1] + 1)) else f"({', '.join(map(str, xs))})"
+
+
+def _short(value: Any, limit: int = 160) -> str:
+    text = value if isinstance(value, str) else json.dumps(value, sort_keys=True)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
