@@ -7,10 +7,12 @@ from plugins.baselines import RandomActions, Zero
 # Learned policies: these modules import no torch until a backbone is loaded, so `list` stays fast without extras.
 from plugins.lerobot_policy import LeRobotPolicy
 from plugins.openvla_oft import OpenVLAOFT
+from plugins.scripted import Scripted
 
 
 @hookimpl
 def register_backbones(register) -> None:
+    register(Scripted)
     register(Zero)
     register(RandomActions)
     register(LeRobotPolicy)

@@ -1,0 +1,88 @@
+"""`scripted`: the harness's default backbone, a privileged expert that reads the simulator instead of cameras.
+
+Each query it reads the BDDL goal and the object geometry from `obs.privileged`, picks the first goal atom that
+does not hold yet, asks that atom's skill for a Cartesian target from the *current* state, and returns 8 actions
+towards it (executed open loop, like OpenVLA-OFT's chunks). It has no randomness: the same simulator state and the
+same per-episode phase memory give the same chunk, so it is a fair reference for paired stress and guard runs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
+from harness.params import param
+from plugins.scripted.control import GRIPPER_OPEN, Target, chunk, yaw_of
+from plugins.scripted.goals import Subgoal, parse_goal
+from plugins.scripted.pickplace import PickPlace, Status
+from plugins.scripted.scene import Scene
+
+SUPPORTED = ("on", "in")
+
+
+@dataclass(frozen=True)
+class ScriptedParams:
+    chunk_size: int = param(8, lo=1, hi=32, help="actions per query, executed open loop (OFT: 8)")
+
+
+class Scripted(Backbone):
+    name = "scripted"
+    version = "1.0"
+    summary = "privileged scripted expert (reads object poses and the BDDL goal from the simulator; no cameras)"
+    Params = ScriptedParams
+
+    def __init__(self, params: Any = None) -> None:
+        super().__init__(params if params is not None else ScriptedParams())
+        self._skills: dict[Subgoal, PickPlace] = {}
+        self._scene: Scene | None = None
+        self._env_id: int | None = None
+        self.last_status: Status | None = None
+
+    def spec(self) -> BackboneSpec:
+        return BackboneSpec(chunk_size=self.params.chunk_size, cameras=(), privileged=True, proprio=False)
+
+    def reset(self, instruction: str, context: EpisodeContext | None = None) -> None:
+        self._skills = {}
+        self.last_status = None
+
+    def _scene_for(self, env: Any) -> Scene:
+        inner = env.env if hasattr(env, "env") else env
+        # robosuite rebuilds its MjSim on a hard reset, so the cache is keyed on the sim, not the env.
+        key = id(inner.sim)
+        if self._scene is None or self._env_id != key or self._scene.sim is not inner.sim:
+            self._scene = Scene(inner)
+            self._env_id = key
+        return self._scene
+
+    def act(self, obs: Observation) -> np.ndarray:
+        view = obs.privileged
+        if view is None:
+            raise RuntimeError("scripted: needs privileged simulator access (obs.privileged is None)")
+        goals = parse_goal(view.goal_state, SUPPORTED)
+        if view.env is None:
+            raise RuntimeError("scripted: the privileged view carries no simulator env")
+        scene = self._scene_for(view.env)
+        goal = self._current_goal(scene, goals)
+        if goal is None:  # everything holds (the env ends the episode on success; this is a transient)
+            target = Target(scene.eef_pos(), yaw_of(scene.eef_mat()), GRIPPER_OPEN)
+            self.last_status = Status("done")
+        else:
+            skill = self._skills.setdefault(goal, PickPlace(goal))
+            target, self.last_status = skill.target(scene)
+        return chunk(
+            scene.eef_pos(), scene.eef_vel(), scene.eef_mat(), scene.eef_angvel(), target, self.params.chunk_size
+        )
+
+    @staticmethod
+    def _current_goal(scene: Scene, goals: list[Subgoal]) -> Subgoal | None:
+        for g in goals:
+            atom = [g.predicate, g.obj] + ([g.target] if g.target is not None else [])
+            if not scene.env._eval_predicate(atom):
+                return g
+        return None
+
+    def describe(self) -> dict[str, Any]:
+        return {"privileged": True, "reads": "object poses, collision geometry, contacts, BDDL goal"}

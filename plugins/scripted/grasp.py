@@ -1,0 +1,152 @@
+"""Where to grasp an object, from its collision geometry and what stands around it.
+
+Two grasps cover LIBERO's pick-and-place objects:
+- *body*: the object fits between the open fingers (~7.4 cm usable) along some horizontal direction: grasp its
+  middle from above, fingers across a narrow horizontal width;
+- *rim*: it does not (bowls, 10.7 cm): pinch its wall, one finger inside and one outside.
+
+Among the candidate directions, the one whose hand (fingers, palm, wrist, swept down from the pre-grasp height)
+keeps the most room to the other objects and fixtures wins; less wrist rotation breaks near-ties. Yaws are chosen
+near the home yaw (0), so a plan depends on the scene only, and the previous plan is preferred among equals so it
+does not flip between them from one query to the next.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from plugins.scripted.control import wrap, yaw_for_finger_axis
+from plugins.scripted.hand import OPEN_WIDTH, clearance, near
+from plugins.scripted.obb import OBBs
+from plugins.scripted.scene import Scene
+
+FINGER_GAP = 0.074  # usable opening between the pads (measured 0.076 fully open)
+GRASP_DEPTH = 0.03  # how far below an object's top the grip site goes (the palm sits ~3 cm above it)
+RIM_DEPTH = 0.022
+WALL = 0.006  # bowl wall: the grip site aims this far inside the outer radius
+MIN_ABOVE_SUPPORT = 0.011  # the fingertips reach 1 cm below the grip site
+ENOUGH_ROOM = 0.02  # more clearance than this buys nothing; then less rotation wins
+PREGRASP = 0.06
+ANGLES = np.deg2rad(np.arange(0.0, 180.0, 7.5))
+
+
+@dataclass(frozen=True)
+class Grasp:
+    pos: np.ndarray  # grip-site position at grasp
+    yaw: float
+    kind: str  # "body" | "rim"
+    finger_axis: float  # angle of the finger axis in the xy plane
+    room: float  # clearance of the hand at this grasp (metres; negative = it touches something)
+    width: float = OPEN_WIDTH  # finger opening to approach with
+
+
+def horizontal_widths(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Width of the point cloud along each direction in `ANGLES`, and the centre of each projection."""
+    dirs = np.stack([np.cos(ANGLES), np.sin(ANGLES)], axis=1)
+    proj = points[:, :2] @ dirs.T
+    lo, hi = proj.min(axis=0), proj.max(axis=0)
+    return hi - lo, 0.5 * (hi + lo)
+
+
+def _score(room: float, yaw: float, axis: float, prefer: Grasp | None, kind: str) -> float:
+    s = min(room, ENOUGH_ROOM) - 0.01 * abs(yaw)
+    if prefer is not None and prefer.kind == kind and abs(wrap(axis - prefer.finger_axis)) < 0.2:
+        s += 0.004
+    return s
+
+
+def plan_grasp(scene: Scene, name: str, prefer: Grasp | None = None, floor: float | None = None) -> Grasp:
+    """A grasp of object `name` from its current geometry; `floor` is the height the fingertips must stay above."""
+    pts = scene.points(name)
+    top, bottom = float(pts[:, 2].max()), float(pts[:, 2].min())
+    floor = bottom if floor is None else floor
+    centre = pts.mean(axis=0)
+    others = near(scene.obstacles(exclude=(name,)), centre, 0.25)
+    widths, centres = horizontal_widths(pts)
+    if widths.min() <= FINGER_GAP:
+        return _body_grasp(pts, top, bottom, floor, widths, centres, others, prefer)
+    return _rim_grasp(pts, top, others, prefer)
+
+
+def _body_grasp(
+    pts: np.ndarray,
+    top: float,
+    bottom: float,
+    floor: float,
+    widths: np.ndarray,
+    centres: np.ndarray,
+    others: OBBs,
+    prefer: Grasp | None,
+) -> Grasp:
+    z = max(bottom + 0.5 * min(top - bottom, 0.02), top - GRASP_DEPTH, floor + MIN_ABOVE_SUPPORT)
+    best: tuple[float, Grasp] | None = None
+    for j in np.flatnonzero(widths <= FINGER_GAP):
+        ang = float(ANGLES[j])
+        u = np.array([math.cos(ang), math.sin(ang)])
+        perp = np.array([-u[1], u[0]])
+        along = pts[:, :2] @ perp
+        xy = u * centres[j] + perp * 0.5 * (along.min() + along.max())
+        pos = np.array([xy[0], xy[1], z])
+        yaw = yaw_for_finger_axis(ang, 0.0)
+        room = clearance(pos, yaw, others, sweep_up=PREGRASP)
+        # Narrow grips hold better; a few millimetres of width are worth less than room for the fingers.
+        score = _score(room, yaw, ang, prefer, "body") - 0.5 * float(widths[j])
+        if best is None or score > best[0]:
+            best = (score, Grasp(pos, yaw, "body", ang, room))
+    assert best is not None
+    return best[1]
+
+
+def _rim_grasp(pts: np.ndarray, top: float, others: OBBs, prefer: Grasp | None) -> Grasp:
+    lo, hi = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
+    centre = 0.5 * (lo + hi)
+    radius = 0.25 * float(np.sum(hi - lo))
+    r_grip = radius - WALL
+    z = top - RIM_DEPTH
+    best: tuple[float, Grasp] | None = None
+    for theta in np.deg2rad(np.arange(0.0, 360.0, 15.0)):
+        u = np.array([math.cos(theta), math.sin(theta)])
+        xy = centre + u * r_grip
+        pos = np.array([xy[0], xy[1], z])
+        yaw = yaw_for_finger_axis(float(theta), 0.0)
+        room = clearance(pos, yaw, others, sweep_up=PREGRASP)
+        score = _score(room, yaw, float(theta), prefer, "rim")
+        if best is None or score > best[0]:
+            best = (score, Grasp(pos, yaw, "rim", float(theta), room))
+    assert best is not None
+    return best[1]
+
+
+def transit_height(scene: Scene, start: np.ndarray, end: np.ndarray, exclude: tuple[str, ...], radius: float) -> float:
+    """Highest obstacle top under the straight xy path from `start` to `end`, widened by `radius`."""
+    obs = scene.obstacles(exclude)
+    if len(obs) == 0:
+        return -np.inf
+    lo, hi = obs.aabb()
+    a, b = np.asarray(start[:2], dtype=np.float64), np.asarray(end[:2], dtype=np.float64)
+    top = -np.inf
+    for i in range(len(obs)):
+        if _segment_hits_box(a, b, lo[i, :2] - radius, hi[i, :2] + radius):
+            top = max(top, float(hi[i, 2]))
+    return top
+
+
+def _segment_hits_box(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
+    """Liang-Barsky clip of the segment a->b against the 2-D box [lo, hi]."""
+    t0, t1 = 0.0, 1.0
+    d = b - a
+    for i in range(2):
+        if abs(d[i]) < 1e-12:
+            if a[i] < lo[i] or a[i] > hi[i]:
+                return False
+            continue
+        ta, tb = (lo[i] - a[i]) / d[i], (hi[i] - a[i]) / d[i]
+        if ta > tb:
+            ta, tb = tb, ta
+        t0, t1 = max(t0, ta), min(t1, tb)
+        if t0 > t1:
+            return False
+    return True

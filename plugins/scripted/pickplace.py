@@ -1,0 +1,192 @@
+"""The pick-and-place skill: a small phase machine re-planned from the simulator state at every query.
+
+approach -> descend -> close -> lift -> carry -> lower -> release -> retreat
+
+Each query first checks the phase against the real state (a grasp that slipped sends the hand back to `approach`,
+an object knocked elsewhere is re-planned), then emits one chunk towards the phase's target. The only memory is
+the phase, how many chunks it has lasted, and the number of grasp attempts; all of it lives on this object, which
+the backbone rebuilds at every `reset`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from plugins.scripted.control import GRIPPER_CLOSE, GRIPPER_OPEN, Target, wrap, yaw_of
+from plugins.scripted.goals import Subgoal
+from plugins.scripted.grasp import Grasp, plan_grasp, transit_height
+from plugins.scripted.scene import Scene
+
+PREGRASP = 0.06  # height of the pre-grasp pose above the grasp
+CLEAR = 0.035  # clearance kept between a carried object (or the fingertips) and what it passes over
+RELEASE_GAP = 0.012  # object bottom above the support when the gripper opens
+CLOSE_CHUNKS = 2  # 16 steps: the Panda fingers need ~10 steps to close
+RELEASE_CHUNKS = 1
+MAX_ATTEMPTS = 4
+
+
+@dataclass
+class Status:
+    """What the skill did on this query, for diagnostics."""
+
+    phase: str
+    note: str = ""
+
+
+@dataclass
+class PickPlace:
+    goal: Subgoal
+    phase: str = "approach"
+    chunks_in_phase: int = 0
+    attempts: int = 0
+    grasp: Grasp | None = None
+    hold_offset: np.ndarray | None = None
+    history: list[str] = field(default_factory=list)
+
+    # -- helpers ---------------------------------------------------------------------------------------------------
+    def _set(self, phase: str) -> None:
+        if phase != self.phase:
+            self.history.append(phase)
+            self.phase = phase
+            self.chunks_in_phase = 0
+
+    def _destination(self, scene: Scene) -> tuple[np.ndarray, float]:
+        """Centre (xy) of where the object goes, and the height of the surface it will rest on or drop past."""
+        name = self.goal.target
+        assert name is not None
+        if scene.has_object(name):
+            box = scene.box(name)
+            xy = scene.body_pos(name)[:2]
+            return xy, float(box.hi[2])
+        region = scene.region(name)
+        xy = region.pos[:2]
+        parent = scene.region_parent(name)
+        if self.goal.predicate == "in" and parent is not None:
+            return xy, float(scene.box(parent).hi[2])  # drop in over the container's rim
+        half_z = 0.0 if region.half is None else float(region.half[2])
+        return xy, float(region.pos[2] + half_z)
+
+    def _held(self, scene: Scene) -> bool:
+        obj = self.goal.obj
+        if scene.grasping(obj):
+            return True
+        # A pinched rim may touch one pad only for a moment; a hand still holding it keeps the object close.
+        if self.hold_offset is not None and scene.gripper_width() > 0.004:
+            offset = scene.eef_pos() - scene.body_pos(obj)
+            return bool(np.linalg.norm(offset - self.hold_offset) < 0.02 and scene.touching_gripper(obj))
+        return False
+
+    # -- one query -------------------------------------------------------------------------------------------------
+    def target(self, scene: Scene) -> tuple[Target, Status]:
+        obj = self.goal.obj
+        eef = scene.eef_pos()
+        yaw_now = yaw_of(scene.eef_mat())
+        self.chunks_in_phase += 1
+
+        if self.phase in ("lift", "carry", "lower") and not self._held(scene):
+            self.attempts += 1
+            self.hold_offset = None
+            self._set("regrasp")
+        if self.phase == "regrasp":
+            # Open where we are, then lift clear before approaching again.
+            if self.chunks_in_phase <= 1:
+                return Target(eef + np.array([0, 0, 0.03]), yaw_now, GRIPPER_OPEN), Status("regrasp", "opening")
+            self._set("approach")
+
+        if self.phase == "approach":
+            if self.attempts >= MAX_ATTEMPTS:
+                return Target(eef, yaw_now, GRIPPER_OPEN), Status("gave-up")
+            self.grasp = g = plan_grasp(scene, obj, self.grasp)
+            pre = g.pos + np.array([0.0, 0.0, PREGRASP])
+            over = transit_height(scene, eef, pre, exclude=(obj,), radius=0.05)
+            z_transit = max(pre[2], over + CLEAR + 0.05)
+            xy_err = float(np.linalg.norm(pre[:2] - eef[:2]))
+            yaw_err = abs(wrap(g.yaw - yaw_now))
+            if xy_err < 0.012 and abs(pre[2] - eef[2]) < 0.02 and yaw_err < 0.06:
+                self._set("descend")
+            else:
+                if xy_err > 0.03 and eef[2] < z_transit - 0.02:
+                    goal = np.array([eef[0], eef[1], z_transit])  # climb before crossing obstacles
+                elif xy_err > 0.03:
+                    goal = np.array([pre[0], pre[1], z_transit])
+                else:
+                    goal = pre
+                return Target(goal, g.yaw, GRIPPER_OPEN), Status("approach", f"xy_err={xy_err:.3f} yaw_err={yaw_err:.2f}")
+
+        if self.phase == "descend":
+            g = self.grasp
+            assert g is not None
+            fresh = plan_grasp(scene, obj, g)
+            if np.linalg.norm(fresh.pos[:2] - g.pos[:2]) > 0.02:
+                self._set("approach")  # the object moved under us
+                return self.target(scene)
+            err = g.pos - eef
+            if float(np.linalg.norm(err)) < 0.008 or (abs(err[2]) < 0.012 and self.chunks_in_phase > 3):
+                self._set("close")
+            else:
+                return Target(g.pos, g.yaw, GRIPPER_OPEN, vmax=0.01), Status("descend", f"err={np.linalg.norm(err):.3f}")
+
+        if self.phase == "close":
+            g = self.grasp
+            assert g is not None
+            # Lift as soon as both fingers bite (the close command stays on while lifting), else keep closing.
+            if self.chunks_in_phase < CLOSE_CHUNKS and not (self.chunks_in_phase >= 1 and scene.grasping(obj)):
+                return Target(g.pos, g.yaw, GRIPPER_CLOSE, vmax=0.004), Status("close")
+            self.hold_offset = eef - scene.body_pos(obj)
+            if not scene.grasping(obj):
+                self.attempts += 1
+                self.hold_offset = None
+                self._set("regrasp")
+                return self.target(scene)
+            self._set("lift")
+
+        dest_xy, support = self._destination(scene)
+        obj_box = scene.box(obj)
+        below = float(eef[2] - obj_box.lo[2])  # grip site above the object's bottom
+        offset_xy = (eef - scene.body_pos(obj))[:2]
+        place_xy = dest_xy + offset_xy
+        yaw = self.grasp.yaw if self.grasp is not None else yaw_now
+        over = transit_height(scene, eef, np.r_[place_xy, eef[2]], exclude=(obj,), radius=0.5 * float(max(obj_box.size[:2])))
+        carry_z = max(over, support) + CLEAR + below
+        release_z = support + RELEASE_GAP + below
+
+        if self.phase == "lift":
+            if eef[2] > carry_z - 0.015:
+                self._set("carry")
+            else:
+                goal = np.array([eef[0], eef[1], carry_z + 0.01])
+                return Target(goal, yaw, GRIPPER_CLOSE), Status("lift", f"dz={carry_z - eef[2]:.3f}")
+
+        if self.phase == "carry":
+            xy_err = float(np.linalg.norm(place_xy - eef[:2]))
+            if xy_err < 0.01:
+                self._set("lower")
+            else:
+                goal = np.array([place_xy[0], place_xy[1], max(carry_z, eef[2] if xy_err > 0.05 else carry_z)])
+                return Target(goal, yaw, GRIPPER_CLOSE), Status("carry", f"xy_err={xy_err:.3f}")
+
+        if self.phase == "lower":
+            dz = eef[2] - release_z
+            resting = self.goal.target is not None and scene.has_object(self.goal.target) and scene.in_contact(obj, self.goal.target)
+            if dz < 0.008 or (resting and dz < 0.03):
+                self._set("release")
+            else:
+                goal = np.array([place_xy[0], place_xy[1], release_z])
+                return Target(goal, yaw, GRIPPER_CLOSE, vmax=0.012 if dz > 0.04 else 0.006), Status("lower", f"dz={dz:.3f}")
+
+        if self.phase == "release":
+            if self.chunks_in_phase < RELEASE_CHUNKS:
+                return Target(eef, yaw, GRIPPER_OPEN, vmax=0.002), Status("release")
+            self._set("retreat")
+
+        if self.phase == "retreat":
+            if self.chunks_in_phase < 2:
+                return Target(eef + np.array([0, 0, 0.06]), yaw, GRIPPER_OPEN), Status("retreat")
+            self.attempts += 1
+            self.hold_offset = None
+            self._set("approach")
+            return self.target(scene)
+
+        return Target(eef, yaw_now, GRIPPER_OPEN), Status(self.phase, "idle")
