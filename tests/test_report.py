@@ -304,3 +304,17 @@ def test_report_screenshot_in_headless_chromium(sweep_report, tmp_path):
     blue = np.all(np.abs(pixels - [31, 119, 180]) <= 8, axis=1).sum()
     assert blue > 500, blue
     assert (pixels.std(axis=0) > 20).all()  # not a blank page
+
+
+def test_report_of_an_unguarded_run_and_of_errors(tmp_path):
+    err = {"type": "BadAction", "message": "action is not finite", "phase": "step", "where": "x.py:1"}
+    recs = [episode(t, i, "unguarded", (t + i) % 3 == 0, error=err if (t, i) == (1, 2) else None)
+            for t in range(2) for i in range(6)]
+    run = write_run(tmp_path / "solo", recs, manifest("solo", tasks=range(2), inits=range(6), guard=None))
+    assert cli_main(["report", str(run)]) == 0
+    html = parse_report(run / "report.html")
+    assert set(html.plots) == {"tasks-solo-none"}  # no pairs: no forest plot, no guard cost
+    assert "Paired difference (guarded - unguarded)" not in html.headings
+    md = (run / "report.md").read_text()
+    assert "1 episode(s) ended with an error (BadAction); they count as failures." in md
+    assert "| guard | none (unguarded only) |" in md
