@@ -27,6 +27,8 @@ RECORD_TYPE = "episode"
 ARMS = ("unguarded", "guarded")
 # Fields that measure time and so differ between otherwise identical runs.
 TIMING_FIELDS = ("wall_s", "backbone_s")
+# Fields that name the run rather than describe the episode.
+IDENTITY_FIELDS = ("run_id",)
 
 
 class RecordError(ValueError):
@@ -84,9 +86,9 @@ class EpisodeRecord:
         return json.dumps(dataclasses.asdict(self), sort_keys=True, allow_nan=False, default=_jsonable)
 
     def comparable(self) -> dict[str, Any]:
-        """The record without fields that measure time: what A/A and resume comparisons use."""
+        """The record without fields that measure time or name the run: what A/A and resume comparisons use."""
         d = dataclasses.asdict(self)
-        for key in TIMING_FIELDS:
+        for key in TIMING_FIELDS + IDENTITY_FIELDS:
             d.pop(key, None)
         if isinstance(d.get("guard_report"), dict):
             d["guard_report"] = _drop_timing(d["guard_report"])
