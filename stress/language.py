@@ -69,7 +69,6 @@ SYNONYMS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("turn off", ("switch off",)),
     ("push", ("shove", "slide")),
     ("bowl", ("dish",)),
-    ("plate", ("dish plate",)),
     ("cabinet", ("cupboard",)),
     ("top", ("upper",)),
     ("bottom", ("lower",)),

@@ -10,14 +10,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
-from scipy.spatial.transform import Rotation
 
 from harness.backbone import Observation
 from harness.params import param
 from harness.proprio import proprio_from_robot
 from stress.base import ObservationStressor, severity_table
 from stress.observation_common import ImageStressor, camera_param, to_uint8
+from stress.sim_common import axis_angle_quat, quat_mul
 
 
 @dataclass(frozen=True)
@@ -73,6 +72,8 @@ class Blur(ImageStressor):
         return self.params.sigma == 0.0
 
     def corrupt(self, image, rng):
+        from scipy import ndimage  # imported on use: `rcrm-harness list` stays fast
+
         s = self.params.sigma
         return to_uint8(ndimage.gaussian_filter(image.astype(np.float32), sigma=(s, s, 0), mode="reflect"))
 
@@ -184,8 +185,11 @@ class ProprioNoise(ObservationStressor):
         if "robot0_eef_pos" in robot:
             robot["robot0_eef_pos"] = robot["robot0_eef_pos"] + p.pos_std * z[0:3]
         if "robot0_eef_quat" in robot and p.rot_std:
-            turn = Rotation.from_rotvec(p.rot_std * z[3:6])
-            robot["robot0_eef_quat"] = (turn * Rotation.from_quat(robot["robot0_eef_quat"])).as_quat()
+            rotvec = p.rot_std * z[3:6]
+            angle = float(np.linalg.norm(rotvec))
+            wxyz = np.roll(robot["robot0_eef_quat"], 1)  # robosuite stores (x, y, z, w)
+            turned = quat_mul(axis_angle_quat(rotvec / angle, angle), wxyz) if angle else wxyz
+            robot["robot0_eef_quat"] = np.roll(turned / np.linalg.norm(turned), -1)
         if "robot0_gripper_qpos" in robot:
             g = robot["robot0_gripper_qpos"]
             robot["robot0_gripper_qpos"] = g + p.gripper_std * z[6 : 6 + len(g)]

@@ -4,17 +4,25 @@ from __future__ import annotations
 
 from typing import Any
 
-import mujoco
 import numpy as np
 
 from stress.base import SimStressor
 
 
-def object_id(model: Any, kind: mujoco.mjtObj, name: str) -> int:
-    i = mujoco.mj_name2id(model, kind, name)
+def object_id(model: Any, kind: str, name: str) -> int:
+    """The id of the MuJoCo object `name` of `kind` ("camera", "joint", "body", ...)."""
+    import mujoco  # imported when a sim stressor runs, so `rcrm-harness list` stays fast
+
+    i = mujoco.mj_name2id(model, getattr(mujoco.mjtObj, f"mjOBJ_{kind.upper()}"), name)
     if i < 0:
-        raise ValueError(f"the scene has no {kind.name.removeprefix('mjOBJ_').lower()} named {name!r}")
+        raise ValueError(f"the scene has no {kind} named {name!r}")
     return int(i)
+
+
+def forward(model: Any, data: Any) -> None:
+    import mujoco
+
+    mujoco.mj_forward(model, data)
 
 
 def contact_depths(model: Any, data: Any) -> dict[tuple[int, int], float]:
@@ -45,12 +53,32 @@ def new_penetration(
 
 
 def body_name(model: Any, body: int) -> str:
+    import mujoco
+
     return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, body) or f"body{body}"
 
 
 def unit_vector(rng: np.random.Generator, dim: int = 3) -> np.ndarray:
     v = rng.standard_normal(dim)
     return v / np.linalg.norm(v)
+
+
+def axis_angle_quat(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) of a rotation by `angle` radians about the unit vector `axis`."""
+    return np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * np.asarray(axis, dtype=np.float64)])
+
+
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of two (w, x, y, z) quaternions: the rotation b, then a."""
+    aw, av = a[0], np.asarray(a[1:])
+    bw, bv = b[0], np.asarray(b[1:])
+    return np.concatenate([[aw * bw - av @ bv], aw * bv + bw * av + np.cross(av, bv)])
+
+
+def rotate(v: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
+    """`v` rotated by `angle` radians about the unit vector `axis` (Rodrigues)."""
+    v, k = np.asarray(v, dtype=np.float64), np.asarray(axis, dtype=np.float64)
+    return v * np.cos(angle) + np.cross(k, v) * np.sin(angle) + k * (k @ v) * (1 - np.cos(angle))
 
 
 class RecordingSimStressor(SimStressor):

@@ -12,12 +12,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import mujoco
 import numpy as np
 
 from harness.params import param
 from stress.base import severity_table
-from stress.sim_common import RecordingSimStressor, body_name, contact_depths, new_penetration, object_id
+from stress.sim_common import RecordingSimStressor, body_name, contact_depths, forward, new_penetration, object_id
+
+FREE_JOINT = 0  # mujoco.mjtJoint.mjJNT_FREE
 
 
 class _CheckedLayout(RecordingSimStressor):
@@ -38,14 +39,14 @@ class _CheckedLayout(RecordingSimStressor):
             return
         model, data = sim.model, sim.data
         original = np.array(data.qpos, copy=True)
-        mujoco.mj_forward(model, data)
+        forward(model, data)
         before = contact_depths(model, data)
         roots = self.moved_roots(sim)
         reasons = []
         for attempt in range(self.params.tries):
             qpos, what = self.propose(sim, rng, original)
             data.qpos[:] = qpos
-            mujoco.mj_forward(model, data)
+            forward(model, data)
             bad = new_penetration(before, contact_depths(model, data), roots, self.params.max_penetration)
             if bad is not None:
                 (a, b), depth = bad
@@ -61,7 +62,7 @@ class _CheckedLayout(RecordingSimStressor):
             self.note("applied")
             return
         data.qpos[:] = original
-        mujoco.mj_forward(model, data)
+        forward(model, data)
         self.applied["rejected"] = reasons
         self.note("rejected")
 
@@ -150,8 +151,8 @@ class ObjectShift(_CheckedLayout):
             joints = env.objects_dict[n].joints
             if not joints:
                 continue
-            j = object_id(model, mujoco.mjtObj.mjOBJ_JOINT, joints[0])
-            if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE:
+            j = object_id(model, "joint", joints[0])
+            if model.jnt_type[j] != FREE_JOINT:
                 continue
             out.append((n, int(model.jnt_qposadr[j]), int(model.body_rootid[model.jnt_bodyid[j]])))
         return out

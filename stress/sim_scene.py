@@ -9,23 +9,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from harness.backbone import CAMERAS
 from harness.params import param
 from stress.base import severity_table
-from stress.sim_common import RecordingSimStressor, object_id, unit_vector
-
-
-def _wxyz_to_rotation(q: np.ndarray) -> Rotation:
-    return Rotation.from_quat(np.asarray(q, dtype=np.float64)[[1, 2, 3, 0]])
-
-
-def _rotation_to_wxyz(r: Rotation) -> np.ndarray:
-    x, y, z, w = r.as_quat()
-    return np.array([w, x, y, z])
+from stress.sim_common import RecordingSimStressor, axis_angle_quat, object_id, quat_mul, rotate, unit_vector
 
 
 @dataclass(frozen=True)
@@ -59,12 +48,12 @@ class CameraShift(RecordingSimStressor):
         model = sim.model
         cams = CAMERAS if p.camera == "both" else (p.camera,)
         for cam in cams:
-            i = object_id(model, mujoco.mjtObj.mjOBJ_CAMERA, cam)
+            i = object_id(model, "camera", cam)
             direction, axis = unit_vector(rng), unit_vector(rng)
             delta = p.shift * direction
-            turn = Rotation.from_rotvec(np.deg2rad(p.rotate) * axis)
+            turn = axis_angle_quat(axis, np.deg2rad(p.rotate))
             self.set_model(model.cam_pos, i, model.cam_pos[i] + delta)
-            self.set_model(model.cam_quat, i, _rotation_to_wxyz(turn * _wxyz_to_rotation(model.cam_quat[i])))
+            self.set_model(model.cam_quat, i, quat_mul(turn, np.asarray(model.cam_quat[i], dtype=np.float64)))
             self.applied[cam] = {"translation": delta, "rotation_axis": axis, "rotation_deg": p.rotate}
             self.note("camera_moved")
 
@@ -104,7 +93,7 @@ class LightChange(RecordingSimStressor):
             d /= np.linalg.norm(d)
             axis = np.cross(d, unit_vector(rng))
             axis /= np.linalg.norm(axis)
-            new_dir = Rotation.from_rotvec(np.deg2rad(p.tilt) * axis).apply(d)
+            new_dir = rotate(d, axis, np.deg2rad(p.tilt))
             self.set_model(model.light_dir, i, new_dir)
             self.applied[f"light{i}"] = {"direction": new_dir, "intensity": p.intensity}
             self.note("light_changed")
