@@ -198,3 +198,40 @@ def test_next_episode_on_the_same_env_starts_unperturbed(env, spatial_suite):
     again = snapshot(env)
     for k in pristine:
         np.testing.assert_array_equal(again[k], pristine[k], err_msg=k)
+
+
+class ProprioReader(Zero):
+    """Chunks that hash the proprio reading: any change in what the robot senses changes the actions."""
+
+    name = "proprio-reader"
+
+    def spec(self):
+        from harness.backbone import BackboneSpec
+
+        return BackboneSpec(chunk_size=8, cameras=(), proprio=True)
+
+    def act(self, obs):
+        phase = float(np.frombuffer(np.asarray(obs.proprio, dtype=np.float64).tobytes(), dtype=np.uint8).sum())
+        chunk = np.zeros((8, 7))
+        chunk[:, 0] = 0.3 * np.sin(phase + np.arange(8))
+        chunk[:, 6] = -1.0
+        return chunk
+
+
+def test_scene_stressors_leave_a_camera_less_backbone_alone(env, spatial_suite):
+    """Camera pose and light change only what cameras see: the episode of a proprio-only backbone is bit-identical
+    (the env's refresh after a sim stressor must not shift robosuite's sensor sampling either)."""
+
+    def episode(stressors):
+        backbone = ProprioReader(NoParams())
+        out = run_episode(env, BackboneLayer(backbone), context(spatial_suite, 6, max_steps=24),
+                          spatial_suite.init_states(0)[6], "task", backbone.spec(), sim_stressors=stressors)
+        assert out.error is None, out.error
+        return out
+
+    clean = episode([])
+    scene = episode([make(CameraShift, spatial_suite, 5, init=6), make(LightChange, spatial_suite, 5, init=6)])
+    assert all(r["events"] for r in scene.stress)
+    assert scene.actions_digest == clean.actions_digest
+    moved = episode([make(JointOffset, spatial_suite, 3, init=6)])
+    assert moved.actions_digest != clean.actions_digest
