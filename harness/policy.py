@@ -9,6 +9,7 @@ that has nothing to do for a call passes it inward, so the identity guard is a p
 
 from __future__ import annotations
 
+import hashlib
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -72,7 +73,14 @@ class Layer:
 
 
 class BackboneLayer(Layer):
-    """The innermost layer: calls the backbone, checks the chunk's shape, counts queries, keeps proposals."""
+    """The innermost layer: calls the backbone, checks the chunk's shape, counts queries, keeps proposals.
+
+    A guard's re-query (number >= 1) whose backbone input is the same as the loop's own query at that step (the
+    cameras the backbone reads, and the proprio when it reads it) gets the chunk that query returned, without
+    calling the backbone again: a re-query re-draws the stressed channels, and a backbone with per-episode memory
+    (a phase machine, an action queue) must not see one observation twice. A backbone that samples and wants every
+    re-query to be a fresh sample sets the class attribute `requery_resamples = True`.
+    """
 
     kind = "backbone"
 
@@ -84,20 +92,41 @@ class BackboneLayer(Layer):
         self.queries = 0
         self.backbone_seconds = 0.0
         self.proposals: list[tuple[int, int, np.ndarray]] = []
+        self._resamples = bool(getattr(backbone, "requery_resamples", False))
+        self._spec = None if self._resamples else backbone.spec()
+        self._last: tuple[int, bytes, np.ndarray] | None = None
 
     def reset(self, instruction: str, context: EpisodeContext) -> None:
         self.instruction_given = instruction
         self.queries = 0
         self.backbone_seconds = 0.0
         self.proposals = []
+        self._last = None
         self.backbone.reset(instruction, context)
 
+    def _input_key(self, obs: Observation) -> bytes:
+        h = hashlib.blake2b(digest_size=16)
+        spec = self._spec
+        for cam in spec.cameras:
+            img = obs.images.get(cam)
+            h.update(cam.encode() + (np.ascontiguousarray(img).tobytes() if img is not None else b"-"))
+        if spec.proprio:
+            h.update(np.ascontiguousarray(obs.proprio, dtype=np.float64).tobytes())
+        return h.digest()
+
     def act(self, obs: Observation, query: Query) -> np.ndarray:
-        started = time.perf_counter()
-        raw = self.backbone.act(obs)
-        self.backbone_seconds += time.perf_counter() - started
-        self.queries += 1
-        chunk = as_chunk(raw, self.backbone.name)
+        key = b"" if self._resamples else self._input_key(obs)
+        last = self._last
+        if query.number > 0 and last is not None and last[0] == query.step and last[1] == key:
+            chunk = last[2]
+        else:
+            started = time.perf_counter()
+            raw = self.backbone.act(obs)
+            self.backbone_seconds += time.perf_counter() - started
+            self.queries += 1
+            chunk = as_chunk(raw, self.backbone.name)
+            if query.number == 0 and not self._resamples:
+                self._last = (query.step, key, chunk)
         if self.keep_proposals:
             self.proposals.append((query.step, query.number, chunk.copy()))
         return chunk
