@@ -431,7 +431,7 @@ def test_calibration_replays_under_each_variant(calibration_file):
     data = read(calibration_file)
     full = fit(data, RcrmParams(), make_guard().center)
     nocenter = fit(data, RcrmParams(variant="no-center"), make_guard(variant="no-center").center)
-    assert full.calibrated and full.workspace is not None and full.dwell == 4
+    assert full.calibrated and full.workspace is not None and full.dwell == 8
     assert full.meta["clean_rule_hits"] == 0
     # Centering moves the reference towards 0: the clean median is closer to 0 than with raw totals.
     assert abs(full.chunk_ref.quantile(0.5)) <= abs(nocenter.chunk_ref.quantile(0.5)) + 1e-9
@@ -440,6 +440,19 @@ def test_calibration_replays_under_each_variant(calibration_file):
         for ch in ep["chunks"]:
             t = np.asarray(ch["proprio"][:3]) + np.cumsum(np.asarray(ch["actions"])[: ch["executed"], :3] * 0.05, axis=0)
             assert (full.workspace.excess(t) == 0).all()
+
+
+def test_calibration_lowers_the_dwell_below_any_clean_reversal():
+    chunks = []
+    for i in range(24):
+        a = np.zeros((8, 7))
+        a[:, 6] = -1.0
+        if i == 5:
+            a[2:5, 6] = 1.0  # this backbone really does close for three steps and reopen
+        chunks.append({"step": 8 * i, "proprio": [*START, 0, 0, 0, 0.04, -0.04], "actions": a.tolist(), "executed": 8})
+    doc = {"type": KIND, "schema_version": SCHEMA_VERSION, "episodes": [{"task_id": 0, "chunks": chunks}]}
+    fitted = fit(doc, RcrmParams(gripper_dwell=8), make_guard().center)
+    assert fitted.dwell == 3 and fitted.meta["clean_rule_hits"] == 0
 
 
 # -- variants ------------------------------------------------------------------------------------------------------

@@ -299,9 +299,9 @@ class RcrmGuard(Guard):
         best = min(cands, key=Candidate.order) if cands else None
         queries = 0
         refused = False
-        if sw.vote and (best is None or best.ev.flagged):
+        if sw.vote and self._want_more(ev, best):
             samples = [np.asarray(chunk, dtype=np.float64)]
-            while best is None or best.ev.flagged:
+            while self._want_more(ev, best):
                 n = min(p.votes, self.budget.available(step))
                 if n <= 0:
                     refused = True
@@ -369,6 +369,15 @@ class RcrmGuard(Guard):
                     pev = self._evaluate(pj, proprio, key)
                 out.append(Candidate("plan", pev, 0))
         return out
+
+    def _want_more(self, ev: Eval, best: Candidate | None) -> bool:
+        """Another vote round, unless the best candidate already looks clean or already earns its repair: each
+        round costs `votes` backbone queries, and the episode's budget is better spent on the next bad chunk."""
+        if best is None:
+            return True
+        if not best.ev.flagged:
+            return False
+        return ev.risk - best.ev.risk < self.params.risk_threshold - 1e-9
 
     def _choose(self, ev: Eval, cands: list[Candidate]) -> Candidate | None:
         """The lowest-risk candidate (then the cheapest), if it lowers the risk by at least `risk_threshold`."""

@@ -34,18 +34,18 @@ class RcrmParams:
     value: str = param("", help="state-value estimate: a .npz MLP or module:factory")
     false_alarm: float = param(0.02, lo=0.0001, hi=0.5, help="flag a chunk when its clean p-value is <= this")
     risk_decades: float = param(6.0, lo=0.5, hi=50.0, help="risk 1 = a clean p-value of 10^-risk_decades")
-    risk_threshold: float = param(0.25, lo=0.0, hi=1.0, help="least estimated risk reduction that allows a repair")
+    risk_threshold: float = param(0.1, lo=0.0, hi=1.0, help="least estimated risk reduction that allows a repair")
     max_queries_step: int = param(4, lo=0, hi=32, help="C_max: extra backbone queries at one step")
-    max_queries_episode: int = param(48, lo=0, hi=100000, help="C_max: extra backbone queries per episode")
+    max_queries_episode: int = param(64, lo=0, hi=100000, help="C_max: extra backbone queries per episode")
     max_latency_s: float = param(0.0, lo=0.0, hi=1e6, help="C_max: added wall time per episode (0 = no cap; "
                                  "a cap makes decisions depend on machine speed)")
     votes: int = param(2, lo=1, hi=16, help="re-queries per vote round")
     context: tuple[str, ...] = param(CONTEXT_PARTS, choices=CONTEXT_PARTS, help="what the context key is made of")
     bucket: int = param(40, lo=1, hi=10000, help="policy steps per step bucket of the context key")
-    prior_count: int = param(50, lo=0, hi=1000000, help="weight (in samples) of the calibrated context mean")
+    prior_count: int = param(8, lo=0, hi=1000000, help="weight (in samples) of the calibrated context mean")
     workspace_margin: float = param(0.03, lo=0.0, hi=1.0, help="metres added around the calibrated workspace")
     gripper_min: float = param(0.5, lo=0.0, hi=1.0, help="|gripper| below this is not a valid command")
-    gripper_dwell: int = param(4, lo=0, hi=100, help="a reversal this many steps after a switch is implausible")
+    gripper_dwell: int = param(8, lo=0, hi=100, help="a reversal this many steps after a switch is implausible")
     log_limit: int = param(24, lo=0, hi=10000, help="decision records kept per episode (the rest are counted)")
 
 
