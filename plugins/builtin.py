@@ -7,6 +7,7 @@ from plugins.baselines import RandomActions, Zero
 # Learned policies: these modules import no torch until a backbone is loaded, so `list` stays fast without extras.
 from plugins.lerobot_policy import LeRobotPolicy
 from plugins.openvla_oft import OpenVLAOFT
+from plugins.replay import Replay
 from plugins.scripted import Scripted
 
 
@@ -15,5 +16,6 @@ def register_backbones(register) -> None:
     register(Scripted)
     register(Zero)
     register(RandomActions)
+    register(Replay)
     register(LeRobotPolicy)
     register(OpenVLAOFT)
