@@ -98,8 +98,8 @@ def inspect_folder(path: str, rename_items: tuple[str, ...], n_action_steps: int
         if ftype == "VISUAL":
             if key not in feeds:
                 raise UsageError(
-                    f"lerobot path={path}: the policy reads image {key}, which LIBERO does not provide; "
-                    f"map a LIBERO camera to it with rename=observation.images.image:{key}"
+                    f"lerobot path={path}: the policy reads image {key}, which LIBERO does not provide; map a "
+                    f"camera to it, e.g. rename=observation.images.image:{key} (agentview; image2 is the wrist)"
                 )
             cameras[key] = feeds[key]
         elif key == state_key:

@@ -1,0 +1,238 @@
+"""`lerobot`: small LeRobot policies (ACT, diffusion) built from their configs with random weights, saved with
+`save_pretrained`, loaded through the plugin, compared with LeRobot's own LIBERO path, and run in real episodes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch", reason="needs the lerobot extra: pip install 'rcrm-harness[lerobot]'")
+pytest.importorskip("lerobot", reason="needs the lerobot extra")
+
+import torch  # noqa: E402
+
+from harness.backbone import DUMMY_ACTION, EpisodeContext  # noqa: E402
+from harness.errors import UsageError  # noqa: E402
+from plugins.checkpoint import folder_digest  # noqa: E402
+from plugins.lerobot_folder import inspect_folder  # noqa: E402
+from plugins.lerobot_policy import LeRobotParams, LeRobotPolicy  # noqa: E402
+from tests.conftest import run_cli  # noqa: E402
+
+CAMERAS = ("agentview", "robot0_eye_in_hand")
+IMAGE = "observation.images.image"
+WRIST = "observation.images.image2"
+CONTEXT = EpisodeContext("libero_spatial", 0, "t0", 0, 0, "unguarded", 220)
+
+
+def save_policy(folder: Path, kind: str, **overrides) -> Path:
+    """A randomly initialised policy with made-up dataset statistics, saved as training would save it."""
+    from lerobot.configs.types import FeatureType, PolicyFeature
+    from lerobot.policies.act.configuration_act import ACTConfig
+    from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
+    from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+    inputs = {IMAGE: PolicyFeature(type=FeatureType.VISUAL, shape=(3, 256, 256)),
+              WRIST: PolicyFeature(type=FeatureType.VISUAL, shape=(3, 256, 256)),
+              "observation.state": PolicyFeature(type=FeatureType.STATE, shape=(8,))}
+    outputs = {"action": PolicyFeature(type=FeatureType.ACTION, shape=(7,))}
+    common = dict(input_features=inputs, output_features=outputs, pretrained_backbone_weights=None, device="cpu")
+    if kind == "act":
+        config = ACTConfig(**common, dim_model=32, n_heads=2, dim_feedforward=64, n_encoder_layers=1,
+                           n_decoder_layers=1, chunk_size=20, n_action_steps=20, use_vae=False, **overrides)
+    else:
+        config = DiffusionConfig(**common, horizon=16, n_action_steps=8, down_dims=(16, 32), num_inference_steps=4,
+                                 crop_shape=(84, 84), spatial_softmax_num_keypoints=8, **overrides)
+    stats = {key: {"mean": torch.full((3, 1, 1), 0.45), "std": torch.full((3, 1, 1), 0.25),
+                   "min": torch.zeros(3, 1, 1), "max": torch.ones(3, 1, 1)} for key in (IMAGE, WRIST)}
+    stats["observation.state"] = {"mean": torch.tensor([-0.1, 0.0, 1.0, 3.0, 0.0, 0.0, 0.02, -0.02]),
+                                  "std": torch.full((8,), 0.5), "min": -torch.full((8,), 4.0), "max": torch.full((8,), 4.0)}
+    # Small action spread keeps random-weight actions inside [-1, 1] (diffusion clips to [min, max] itself).
+    stats["action"] = {"mean": torch.zeros(7), "std": torch.full((7,), 0.05),
+                       "min": -torch.full((7,), 0.4), "max": torch.full((7,), 0.4)}
+    torch.manual_seed(0)
+    policy = get_policy_class(config.type)(config)
+    preprocessor, postprocessor = make_pre_post_processors(config, dataset_stats=stats)
+    for part in (policy, preprocessor, postprocessor):
+        part.save_pretrained(folder)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def folders(tmp_path_factory):
+    root = tmp_path_factory.mktemp("lerobot")
+    return {"act": save_policy(root / "act", "act"),
+            "diffusion": save_policy(root / "diffusion", "diffusion", n_obs_steps=2)}
+
+
+@pytest.fixture(scope="module")
+def real_obs(spatial_suite):
+    env = spatial_suite.make_env(0)
+    try:
+        env.prepare(CAMERAS, False)
+        env.reset(spatial_suite.init_states(0)[0], 0)
+        for i in range(10):
+            env.step(DUMMY_ACTION, CAMERAS if i == 9 else ())
+        return env.observation(0, CAMERAS, False)
+    finally:
+        env.close()
+
+
+def loaded(folder: Path, **opts) -> LeRobotPolicy:
+    backbone = LeRobotPolicy(LeRobotParams(path=str(folder), device="cpu", **opts))
+    backbone.load()
+    return backbone
+
+
+# -- the folder, before anything loads ------------------------------------------------------------------------------
+def test_a_missing_extra_is_one_line_naming_it():
+    from plugins.checkpoint import missing_modules
+
+    assert LeRobotPolicy.available() is None  # this environment has the extra
+    line = missing_modules(("torch", "no_such_module_for_rcrm"), "lerobot")
+    assert line == "no_such_module_for_rcrm missing; pip install 'rcrm-harness[lerobot]'"
+
+
+def test_folder_problems_are_one_line_usage_errors(folders, tmp_path):
+    with pytest.raises(UsageError, match="needs --backbone-opt path=DIR"):
+        inspect_folder("", ())
+    with pytest.raises(UsageError, match="no such folder"):
+        inspect_folder(str(tmp_path / "nowhere"), ())
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    for f in folders["act"].iterdir():
+        (broken / f.name).write_bytes(f.read_bytes())
+    (broken / "model.safetensors").write_bytes(b"not weights")
+    with pytest.raises(UsageError, match="model.safetensors is not a safetensors file"):
+        inspect_folder(str(broken), ())
+    (broken / "model.safetensors").unlink()
+    with pytest.raises(UsageError, match="missing model.safetensors"):
+        inspect_folder(str(broken), ())
+    with pytest.raises(UsageError, match="expected SOURCE:TARGET"):
+        inspect_folder(str(folders["act"]), ("observation.images.image",))
+    with pytest.raises(UsageError, match="at most 20 actions"):
+        inspect_folder(str(folders["act"]), (), n_action_steps=21)
+    # A policy trained under other camera names needs a rename, and the error says which.
+    config = json.loads((folders["act"] / "config.json").read_text())
+    config["input_features"]["observation.images.front"] = config["input_features"].pop(IMAGE)
+    (broken / "config.json").write_text(json.dumps(config))
+    (broken / "model.safetensors").write_bytes((folders["act"] / "model.safetensors").read_bytes())
+    with pytest.raises(UsageError, match="rename=observation.images.image:observation.images.front"):
+        inspect_folder(str(broken), ())
+    plan = inspect_folder(str(broken), ("observation.images.image:observation.images.front",))
+    assert plan.cameras == {"observation.images.front": "agentview", WRIST: "robot0_eye_in_hand"}
+    config["input_features"]["observation.state"]["shape"] = [9]
+    (broken / "config.json").write_text(json.dumps(config))
+    with pytest.raises(UsageError, match="LIBERO's state is 8-D"):
+        inspect_folder(str(broken), ("observation.images.image:observation.images.front",))
+
+
+def test_an_unloadable_folder_is_one_line_and_exit_2(tmp_path):
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "config.json").write_text("{ this is not json")
+    for name in ("model.safetensors", "policy_preprocessor.json", "policy_postprocessor.json"):
+        (bad / name).write_text("{}")
+    result = run_cli("run", "--suite", "spatial", "--tasks", "0", "--episodes", "1", "--backbone", "lerobot",
+                     "--backbone-opt", f"path={bad}", "--out", str(tmp_path / "run"), "--workers", "1")
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert result.returncode == 2 and len(lines) == 1, result.stderr
+    assert "config.json is not readable JSON" in lines[0] and not (tmp_path / "run").exists()
+
+
+# -- what the policy is fed, against LeRobot's own LIBERO path -------------------------------------------------------
+def lerobot_reference_batch(obs, instruction: str) -> dict:
+    """lerobot-eval's observation for LIBERO: raw robosuite frames and robot state through `preprocess_observation`
+    and `LiberoProcessorStep` (which rotates the images and builds the 8-D state itself)."""
+    from lerobot.envs.utils import preprocess_observation
+    from lerobot.processor.env_processor import LiberoProcessorStep
+
+    raw = {"pixels": {"image": obs.images["agentview"][::-1, ::-1][None].copy(),
+                      "image2": obs.images["robot0_eye_in_hand"][::-1, ::-1][None].copy()},
+           "robot_state": {"eef": {"pos": obs.robot["robot0_eef_pos"][None], "quat": obs.robot["robot0_eef_quat"][None]},
+                           "gripper": {"qpos": obs.robot["robot0_gripper_qpos"][None]}}}
+    batch = preprocess_observation(raw)
+    batch["task"] = [instruction]
+    return LiberoProcessorStep().observation(batch)
+
+
+def test_the_batch_is_lerobot_evals_libero_observation(folders, real_obs):
+    backbone = loaded(folders["act"])
+    backbone.reset("pick up the black bowl", CONTEXT)
+    ours = backbone.batch(real_obs)
+    ref = lerobot_reference_batch(real_obs, "pick up the black bowl")
+    for key in (IMAGE, WRIST):
+        assert ours[key].shape == (1, 3, 256, 256) and ours[key].dtype == torch.float32
+        assert torch.equal(ours[key], ref[key])
+    assert ours["observation.state"].dtype == torch.float32
+    torch.testing.assert_close(ours["observation.state"], ref["observation.state"], atol=1e-6, rtol=0)
+    assert ours["task"] == ["pick up the black bowl"]
+
+
+def test_a_chunk_is_what_select_action_would_execute(folders, real_obs):
+    backbone = loaded(folders["act"], n_action_steps=10)
+    backbone.reset("pick up the black bowl", CONTEXT)
+    chunk = backbone.act(real_obs)
+    assert backbone.spec().chunk_size == 10 and chunk.shape == (10, 7)
+    # LeRobot by hand: its own processors and policy, select_action once per step on the same observation.
+    from lerobot.configs.policies import PreTrainedConfig
+    from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+    config = PreTrainedConfig.from_pretrained(folders["act"])
+    config.device, config.n_action_steps = "cpu", 10
+    policy = get_policy_class(config.type).from_pretrained(folders["act"], config=config).eval()
+    pre, post = make_pre_post_processors(config, pretrained_path=str(folders["act"]))
+    policy.reset()
+    batch = pre(backbone.batch(real_obs))
+    with torch.inference_mode():
+        expected = np.stack([post(policy.select_action(batch)).double().numpy()[0] for _ in range(10)])
+    np.testing.assert_allclose(chunk, expected, rtol=1e-6, atol=1e-7)
+    # The next query computes a new chunk from the new observation rather than popping stale actions.
+    moved = real_obs.replace(proprio=real_obs.proprio + 0.05)
+    assert not np.allclose(backbone.act(moved), chunk)
+
+
+def test_diffusion_with_history_steps_one_action_at_a_time_and_repeats(folders, real_obs):
+    backbone = loaded(folders["diffusion"])
+    spec = backbone.spec()
+    assert backbone.describe()["query_mode"] == "step" and spec.chunk_size == 1  # n_obs_steps = 2
+    runs = []
+    for _ in range(2):
+        backbone.reset("pick up the black bowl", CONTEXT)
+        runs.append(np.concatenate([backbone.act(real_obs) for _ in range(3)]))
+    assert runs[0].shape == (3, 7) and np.array_equal(runs[0], runs[1])  # seeded per episode: the run repeats
+    other = EpisodeContext("libero_spatial", 0, "t0", 1, 0, "unguarded", 220)
+    backbone.reset("pick up the black bowl", other)
+    assert not np.array_equal(backbone.act(real_obs), runs[0][:1])  # another episode draws other noise
+
+
+# -- real episodes through the CLI ----------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "kind, opts, steps, chunk, workers",
+    # ACT in chunks through a worker process; diffusion (2 observations of history) a step at a time, in-process.
+    [("act", ["n_action_steps=10"], 20, 10, "1"), ("diffusion", [], 10, 1, "0")],
+)
+def test_a_policy_runs_a_real_libero_episode(folders, tmp_path, kind, opts, steps, chunk, workers):
+    out = tmp_path / "run"
+    extra = [a for o in opts for a in ("--backbone-opt", o)]
+    result = run_cli("run", "--suite", "spatial", "--tasks", "0", "--episodes", "1", "--backbone", "lerobot",
+                     "--backbone-opt", f"path={folders[kind]}", "--backbone-opt", "device=cpu", *extra,
+                     "--max-steps", str(steps), "--workers", workers, "--save-trajectories", "--no-progress",
+                     "--out", str(out), env={"HF_HUB_OFFLINE": "1"})
+    assert result.returncode == 0, result.stderr[-3000:]
+    record = json.loads((out / "records.jsonl").read_text().splitlines()[0])
+    assert record["error"] is None and record["backbone"] == "lerobot" and record["steps"] == steps
+    assert record["policy_queries"] == steps // chunk and record["clipped_actions"] == 0
+    traj = np.load(out / record["trajectory"])
+    executed = traj["executed"]
+    assert executed.shape == (steps, 7) and np.all(np.abs(executed) <= 1) and np.abs(executed).max() > 0
+    assert np.array_equal(executed, traj["proposals"])
+    assert set(np.diff(traj["proposal_offsets"]).tolist()) == {chunk}
+    loaded_facts = json.loads((out / "manifest.json").read_text())["backbone"]["loaded"]
+    facts = loaded_facts["describe"]
+    assert facts["policy_type"] == kind and facts["checkpoint"] == str(folders[kind].resolve())
+    assert facts["checkpoint_digest"] == folder_digest(folders[kind])
+    assert facts["device"] == "cpu" and facts["dtype"] == "float32" and facts["versions"]["lerobot"] == "0.4.4"
+    assert loaded_facts["spec"]["chunk_size"] == chunk and loaded_facts["spec"]["cameras"] == list(CAMERAS)
