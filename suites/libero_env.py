@@ -86,6 +86,7 @@ class LiberoTaskEnv:
         self.camera_size = camera_size
         self.cameras = OnDemandCameras(self._env.env, CAMERAS, camera_size)
         self.cameras.install()
+        self._property_samplers = list(self._env.env.object_property_initializers)  # those of one _load_model
         self._rng = OfficialRngCursor(ENV_SEED)
         self._index = {} if init_states is None else {state_key(s): i for i, s in enumerate(init_states)}
         self._obs: dict[str, Any] = {}
@@ -107,8 +108,15 @@ class LiberoTaskEnv:
         return self.cameras.renders
 
     # -- reset -----------------------------------------------------------------------------------------------------
-    def _reset_scene(self) -> None:
-        """One reset (fast when it can be exact, else official), leaving camera sensors installed."""
+    def _reset_scene(self, resets_before: int = 0) -> None:
+        """One reset (fast when it can be exact, else official), leaving camera sensors installed.
+
+        `resets_before`: how many resets the official loop has done on its env before this one. LIBERO's
+        `_load_model` appends the scene's property samplers (drawer and stove joints) to a list it never clears, and
+        every reset draws once per entry from NumPy's global generator before it draws the fixture placement; so
+        the official loop's episode i draws (i + 2) times as many and we give the list that length too.
+        """
+        self._env.env.object_property_initializers = self._property_samplers * (resets_before + 1)
         if self.reset_mode == "fast":
             obs, why = fast_reset(self._env, self._pristine, self._xml, self.cameras.install)
             if obs is not None:
@@ -131,7 +139,7 @@ class LiberoTaskEnv:
             np.random.seed(unknown_state_seed(init_state))
         else:
             np.random.set_state(self._rng.before(index, self._reset_scene))
-        self._reset_scene()
+        self._reset_scene(index or 0)
         if index is not None:
             self._rng.after(index)
         with self.cameras.forced(()):

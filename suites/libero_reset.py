@@ -10,7 +10,8 @@ per-episode state (the Panda gripper's `current_action`, object-state trackers),
    is the very XML compiled at construction (else: fall back to the hard reset);
 2. restore the compiled model's fields from the snapshot taken at construction (undoing sim stressors and
    LIBERO's previous fixture placement); if a GL-resident field (texture, mesh) was edited, fall back;
-3. `mj_resetData` + `mj_forward`: what a freshly allocated `MjData` is after `_initialize_sim`;
+3. `mj_resetData` + two `mj_forward`: what a freshly allocated `MjData` is after `_initialize_sim` and the GL
+   context's creation (each forward warm-starts the next one's constraint solver, so their number matters);
 4. the rest of robosuite's reset, unchanged (`_reset_internal`, observables, forced observation).
 
 The official order's RNG: LIBERO's reset draws fixture placements (e.g. the cabinet and stove of LIBERO-Spatial)
@@ -18,7 +19,9 @@ from NumPy's *global* generator and writes them into the model; `set_init_state`
 official loop (one env per task, `env.seed(0)`, then episodes 0..49 in order) episode i therefore starts from the
 generator state left by i resets. `OfficialRngCursor` gives every episode that state whatever ran on the env
 before (another init state, the other arm, nothing at all in a fresh worker), so both arms of a pair see the same
-scene and records do not depend on how episodes were spread over workers.
+scene and records do not depend on how episodes were spread over workers. (A LIBERO quirk makes this subtler: every
+`_load_model` appends the scene's drawer/stove samplers to a list it never clears, so the official reset i draws
+i + 2 values per sampler before placing fixtures; `LiberoTaskEnv` gives the list its official length.)
 """
 
 from __future__ import annotations
@@ -91,6 +94,10 @@ def fast_reset(
         if gl:
             return None, f"GL-resident model fields were edited: {gl}"
         mujoco.mj_resetData(model, data)
+        # Two forwards, as in the hard reset: `_initialize_sim` runs one, and the new render context that
+        # `_reset_internal` then makes runs another. Each feeds its solution to the next one's constraint solver
+        # (qacc_warmstart), so with objects in contact one forward fewer changes the trajectory.
+        mujoco.mj_forward(model, data)
         mujoco.mj_forward(model, data)
         raw.initialize_time(raw.control_freq)
         try:
@@ -134,7 +141,8 @@ def _fresh_observables(raw: Any) -> dict[str, Any]:
 class OfficialRngCursor:
     """NumPy global-generator states before the reset of init state i in the official order (seed 0, i resets).
 
-    `before(i, replay)` returns that state, calling `replay()` (one reset) to advance from the latest known state
+    `before(i, replay)` returns that state, calling `replay(k)` (the official loop's reset k) to advance from the
+    latest known state
     when needed; `after(i)` records the state a reset from state i left, which is state i+1.
     """
 
@@ -145,12 +153,12 @@ class OfficialRngCursor:
         np.random.set_state(previous)
         self.replays = 0
 
-    def before(self, index: int, replay: Callable[[], None]) -> Any:
+    def before(self, index: int, replay: Callable[[int], None]) -> Any:
         if index not in self._states:
             known = max(k for k in self._states if k <= index)
             for k in range(known, index):
                 np.random.set_state(self._states[k])
-                replay()
+                replay(k)
                 self.replays += 1
                 self._states[k + 1] = np.random.get_state()
         return self._states[index]

@@ -9,7 +9,7 @@ Two kinds of fields:
 - *small* fields (every array under 1 MiB, plus the `opt`, `vis` and `stat` structs: ~0.3 MB for a LIBERO scene)
   are compared and restored at every reset; that costs ~0.3 ms;
 - *large* fields (textures, mesh geometry, BVH: ~280 MB) are too big to copy per reset. They are fingerprinted
-  (CRC-32, ~0.15 s) only when a sim stressor was handed the model during the episode, and compared at the next
+  (Adler-32, ~0.05-0.1 s) only when a sim stressor was handed the model during the episode, and compared at the next
   reset.
 
 Textures and meshes also live in the GL context (uploaded once, when the context is made), so restoring them in
@@ -61,7 +61,8 @@ def _struct_leaves(obj: Any, path: str) -> list[tuple[str, Any, str, Any]]:
 
 
 def _crc(arr: np.ndarray) -> int:
-    return zlib.crc32(memoryview(np.ascontiguousarray(arr)).cast("B"))
+    # Adler-32: a change detector, not a defence against adversaries; ~3x faster than CRC-32 on 280 MB.
+    return zlib.adler32(memoryview(np.ascontiguousarray(arr)).cast("B"))
 
 
 def is_gl_resident(name: str) -> bool:
