@@ -14,14 +14,14 @@ pytest.importorskip("lerobot", reason="needs the lerobot extra")
 
 import torch  # noqa: E402
 
-from harness.backbone import DUMMY_ACTION, EpisodeContext  # noqa: E402
+from harness.backbone import EpisodeContext  # noqa: E402
 from harness.errors import UsageError  # noqa: E402
 from plugins.checkpoint import folder_digest  # noqa: E402
 from plugins.lerobot_folder import inspect_folder  # noqa: E402
 from plugins.lerobot_policy import LeRobotParams, LeRobotPolicy  # noqa: E402
+from tests.backbone_helpers import CAMERAS, libero_observation  # noqa: E402
 from tests.conftest import run_cli  # noqa: E402
 
-CAMERAS = ("agentview", "robot0_eye_in_hand")
 IMAGE = "observation.images.image"
 WRIST = "observation.images.image2"
 CONTEXT = EpisodeContext("libero_spatial", 0, "t0", 0, 0, "unguarded", 220)
@@ -69,15 +69,7 @@ def folders(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def real_obs(spatial_suite):
-    env = spatial_suite.make_env(0)
-    try:
-        env.prepare(CAMERAS, False)
-        env.reset(spatial_suite.init_states(0)[0], 0)
-        for i in range(10):
-            env.step(DUMMY_ACTION, CAMERAS if i == 9 else ())
-        return env.observation(0, CAMERAS, False)
-    finally:
-        env.close()
+    return libero_observation(spatial_suite)
 
 
 def loaded(folder: Path, **opts) -> LeRobotPolicy:

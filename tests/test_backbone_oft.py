@@ -28,6 +28,7 @@ from plugins.openvla_oft import OFTParams, OpenVLAOFT  # noqa: E402
 from plugins.openvla_oft_folder import inspect_checkpoint, unnorm_key  # noqa: E402
 from plugins.openvla_oft_heads import build_action_head, build_proprio_projector  # noqa: E402
 from tests import oft_tiny_checkpoint as tiny  # noqa: E402
+from tests.backbone_helpers import libero_observation  # noqa: E402
 from tests.conftest import run_cli  # noqa: E402
 
 REFERENCE = Path(__file__).parent / "data" / "oft_tf_reference.npz"
@@ -38,21 +39,6 @@ CONTEXT = EpisodeContext("libero_spatial", 0, "t0", 0, 0, "unguarded", 220)
 def tf_reference():
     ref = np.load(REFERENCE)
     return {k: ref[k] for k in ref.files}
-
-
-def libero_observation(suite, cameras=("agentview", "robot0_eye_in_hand")):
-    """A real observation of spatial task 0, init 0, after the official wait steps."""
-    from harness.backbone import DUMMY_ACTION
-
-    env = suite.make_env(0)
-    try:
-        env.prepare(cameras, False)
-        env.reset(suite.init_states(0)[0], 0)
-        for i in range(10):
-            env.step(DUMMY_ACTION, cameras if i == 9 else ())
-        return env.observation(0, cameras, False)
-    finally:
-        env.close()
 
 
 def _diff(a: np.ndarray, b: np.ndarray) -> np.ndarray:
