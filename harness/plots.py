@@ -141,6 +141,7 @@ def guard_cost_plot(labels: Sequence[str], interventions: Sequence[float], extra
     ax.bar([x + 0.2 for x in xs], extra_queries, width=0.4, color="#2ca02c", label="extra queries")
     ax.set_xticks(list(xs), list(labels), fontsize=8, rotation=20, ha="right")
     ax.set_ylabel("mean per guarded episode")
+    ax.set_ylim(0, max([1.0, *interventions, *extra_queries]) * 1.1)  # counts: never a negative axis
     ax.legend(fontsize=8, frameon=False, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     ax.grid(axis="y", alpha=0.3)
     return to_png(fig)
