@@ -156,7 +156,8 @@ def run_episode(
                 action = policy.before_execute(action, obs)
             action, was_clipped = check_action(action, action_bounds)
             clipped += int(was_clipped)
-            done = env.step(action, frames=frames_for(not queue))
+            # No frames after the last step: no query will read them (a render is ~100 ms on a CPU).
+            done = env.step(action, frames=frames_for(not queue and steps + 1 < context.max_steps))
             executed.append(action)
             steps += 1
             if on_frame is not None:

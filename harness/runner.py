@@ -26,6 +26,7 @@ from typing import Any
 
 from harness.config import RunConfig
 from harness.episode import WAIT_STEPS
+from harness.render_threads import configure_render_threads
 from harness.records import EpisodeRecord, RecordWriter, read_records, record_from_json, write_records_atomic
 from harness.worker import EpisodeRunner, EpisodeSpec, pair_key
 
@@ -91,6 +92,8 @@ def final_records(records: Iterable[EpisodeRecord]) -> list[EpisodeRecord]:
 def _worker_main(config: RunConfig, run_id: str, run_dir: str, conn: Connection) -> None:
     # The parent handles Ctrl-C; a worker ends when told or when its pipe closes.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # Before any GL context exists: Mesa reads its render thread count once (see harness.render_threads).
+    configure_render_threads(min(max(config.workers, 1), os.cpu_count() or 1))
     try:
         runner = EpisodeRunner(config, run_id, run_dir)
     except BaseException as exc:  # noqa: BLE001
