@@ -4,11 +4,13 @@ compared; its report's numbers are checked against an independent computation fr
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import pytest
 
+from harness.records import read_records
+from harness.runner import final_records
+from harness.summary import summarize
 from tests.conftest import run_cli
 from tests.report_runs import independent_summary, real_run
 from tests.test_report import parse_report
@@ -36,6 +38,9 @@ def test_real_run_summary_matches_records(reported):
     assert p["difference"] == r["paired"]["difference"] == 0.0
     assert p["mcnemar"]["p_two_sided"] == pytest.approx(r["paired"]["mcnemar_p"])
     assert p["bootstrap"]["percentile"] == pytest.approx(r["paired"]["percentile"])
+    # `report` and `check` recompute from the records with the same function and keys: they equal summary.json
+    fresh = summarize(final_records(read_records(reported / "records.jsonl")))
+    assert json.loads(json.dumps(fresh["conditions"])) == summary["conditions"]
     # the guard's cost is what its records report (whichever guard `--guard on` picks)
     records = [json.loads(line) for line in (reported / "records.jsonl").read_text().splitlines()]
     reports = [r["guard_report"] for r in records if r["arm"] == "guarded"]
