@@ -41,7 +41,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--render", choices=RENDER_MODES, default="on-demand",
                    help="render only what is read (default) or every step, as the official loop does")
     p.add_argument("--save-trajectories", action="store_true", help="write executed and proposed actions (.npz)")
-    p.add_argument("--video", type=int, default=0, metavar="N", help="MP4s of the first N episodes per arm")
+    p.add_argument("--video", type=int, default=0, metavar="N", help="MP4s of the first N episodes per arm (in each stress condition)")
     p.add_argument("--plugin", action="append", default=[], metavar="MODULE",
                    help="load an unpackaged plugin module (no:NAME blocks one)")
     p.add_argument("--executor", choices=("local", "ray"), default="local")
