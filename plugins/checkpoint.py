@@ -76,3 +76,12 @@ def missing_modules(modules: tuple[str, ...], extra: str) -> str | None:
     """`Backbone.available()` for an extra: None, or which modules are absent and the pip line that brings them."""
     missing = [m for m in modules if importlib.util.find_spec(m) is None]
     return f"{', '.join(missing)} missing; pip install 'rcrm-harness[{extra}]'" if missing else None
+
+
+def resolve_device(torch: Any, requested: str) -> str:
+    """`auto` -> cuda when torch sees a GPU, else cpu; `cuda` without a GPU is an error naming the fix."""
+    if requested == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if requested == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError(f"device=cuda, but torch {torch.__version__} sees no CUDA device here; use device=cpu")
+    return requested

@@ -29,7 +29,7 @@ import numpy as np
 from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
 from harness.params import param
 from harness.rng import keyed_generator
-from plugins.checkpoint import missing_modules
+from plugins.checkpoint import missing_modules, resolve_device
 from plugins.lerobot_folder import STATE_KEY, TASK_KEY, FolderPlan, inspect_folder
 
 INSTALL_HINT = "pip install 'rcrm-harness[lerobot]'"
@@ -78,9 +78,7 @@ class LeRobotPolicy(Backbone):
         from plugins.checkpoint import folder_digest, versions
 
         folder = str(Path(self.params.path).expanduser().resolve())
-        device = self.params.device
-        if device == "auto":
-            device = "cuda" if torch.cuda.is_available() else "cpu"
+        device = resolve_device(torch, self.params.device)
         config = PreTrainedConfig.from_pretrained(folder)
         config.device = device
         if self.params.n_action_steps:

@@ -30,7 +30,7 @@ import numpy as np
 
 from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
 from harness.params import param
-from plugins.checkpoint import missing_modules
+from plugins.checkpoint import missing_modules, resolve_device
 from plugins.openvla_oft_folder import CheckpointLayout, inspect_checkpoint, unnorm_key
 
 CHUNK = 8  # NUM_ACTIONS_CHUNK for LIBERO; one forward pass per chunk, executed open loop
@@ -81,9 +81,7 @@ class OpenVLAOFT(Backbone):
         from plugins.openvla_oft_heads import build_action_head, build_proprio_projector
 
         folder = str(self.layout.folder.resolve())
-        device = self.params.device
-        if device == "auto":
-            device = "cuda" if torch.cuda.is_available() else "cpu"
+        device = resolve_device(torch, self.params.device)
         dtype = getattr(torch, self.params.dtype)
         vla = AutoModelForVision2Seq.from_pretrained(
             folder, torch_dtype=dtype, low_cpu_mem_usage=True, trust_remote_code=True
@@ -144,6 +142,7 @@ class OpenVLAOFT(Backbone):
         return {"inputs": inputs, "proprio": proprio}
 
     def act(self, obs: Observation) -> np.ndarray:
+        self.head.last_output = None
         with self.torch.inference_mode():
             prepared = self.inputs(obs)
             actions, _ = self.vla.predict_action(
