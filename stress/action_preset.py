@@ -5,8 +5,8 @@ Each part is the standalone stressor of the same fault with the same random keys
 `burst_p` set gives exactly the realisation of `--stress action-burst` with that `p`.
 
 At the default severity 3 the transient parts (bursts, flips, noise, drops) carry most of the damage: a guard that
-re-queries the backbone draws them afresh and can recover. The systematic parts (a small bias, a gain error, a
-one-step delay) are the same on every re-query; no re-querying guard repairs them, by design: they measure what the
+re-queries the backbone draws them afresh and can recover. The systematic parts (a small bias, a gain error, from
+severity 4 a one-step delay) are the same on every re-query; no re-querying guard repairs them, by design: they measure what the
 backbone's own closed loop absorbs.
 """
 
@@ -55,11 +55,16 @@ class ActionPreset(ActionStressor):
     | severity | delay | scale | bias | drop_p | noise_std | burst_p (len 2) | flip_p (len 4) |
     |---|---|---|---|---|---|---|---|
     | 0 | 0 | 1.0 | 0 | 0 | 0 | 0 | 0 |
-    | 1 | 0 | 1.0 | 0 | 0.02 | 0.05 | 0.02 | 0.01 |
-    | 2 | 0 | 0.95 | 0.01 | 0.05 | 0.1 | 0.05 | 0.02 |
-    | 3 | 1 | 0.9 | 0.02 | 0.1 | 0.2 | 0.1 | 0.04 |
-    | 4 | 1 | 0.85 | 0.03 | 0.15 | 0.3 | 0.15 | 0.06 |
-    | 5 | 2 | 0.8 | 0.05 | 0.2 | 0.4 | 0.25 | 0.1 |
+    | 1 | 0 | 1.0 | 0 | 0.02 | 0.02 | 0.01 | 0.005 |
+    | 2 | 0 | 0.97 | 0.005 | 0.03 | 0.03 | 0.02 | 0.01 |
+    | 3 | 0 | 0.95 | 0.01 | 0.05 | 0.05 | 0.04 | 0.02 |
+    | 4 | 1 | 0.9 | 0.02 | 0.1 | 0.1 | 0.06 | 0.03 |
+    | 5 | 1 | 0.85 | 0.03 | 0.15 | 0.2 | 0.1 | 0.05 |
+
+    Tuned on the privileged `scripted` expert (it re-plans every 8 actions): at severity 3 it fails about half of
+    LIBERO-Spatial (4/10 successes on tasks 0-9, init state 1, in tuning), mostly through bursts and flips, which a
+    re-querying guard can redraw; noise alone at std 0.2 or bursts at p 0.1 leave it at about 1 in 5. Bias, gain
+    and (from severity 4) a one-step delay are there at low levels and no re-query repairs them.
 
     Every column can be overridden (`--stress-opt action.burst_p=0.2`); set the others to their severity-0 values
     to study one fault alone.
@@ -70,13 +75,13 @@ class ActionPreset(ActionStressor):
     summary = "action-channel preset: delay, scale, bias, drops, noise, bursts, gripper flips"
     Params = ActionPresetParams
     severities = severity_table(
-        delay=(0, 0, 0, 1, 1, 2),
-        scale=(1.0, 1.0, 0.95, 0.9, 0.85, 0.8),
-        bias=(0.0, 0.0, 0.01, 0.02, 0.03, 0.05),
-        drop_p=(0.0, 0.02, 0.05, 0.1, 0.15, 0.2),
-        noise_std=(0.0, 0.05, 0.1, 0.2, 0.3, 0.4),
-        burst_p=(0.0, 0.02, 0.05, 0.1, 0.15, 0.25),
-        flip_p=(0.0, 0.01, 0.02, 0.04, 0.06, 0.1),
+        delay=(0, 0, 0, 0, 1, 1),
+        scale=(1.0, 1.0, 0.97, 0.95, 0.9, 0.85),
+        bias=(0.0, 0.0, 0.005, 0.01, 0.02, 0.03),
+        drop_p=(0.0, 0.02, 0.03, 0.05, 0.1, 0.15),
+        noise_std=(0.0, 0.02, 0.03, 0.05, 0.1, 0.2),
+        burst_p=(0.0, 0.01, 0.02, 0.04, 0.06, 0.1),
+        flip_p=(0.0, 0.005, 0.01, 0.02, 0.03, 0.05),
     )
 
     def __init__(self, params: Any, severity: int | None = None, run_seed: int = 0) -> None:

@@ -113,7 +113,7 @@ def test_severity_three_reaches_the_backbone_and_is_recorded(runs):
     for name in ("action", "obs-noise", "visual-patch", "proprio-noise", "lang-suffix", "sim-camera", "sim-light",
                  "sim-joints", "sim-objects", "action-delay", "action-bias"):
         assert by_name[name]["events"], name
-    assert by_name["action"]["params"]["burst_p"] == 0.1 and by_name["action"]["severity"] == 3
+    assert by_name["action"]["params"]["burst_p"] == 0.04 and by_name["action"]["severity"] == 3
     manifest = json.loads((runs / "all" / "manifest.json").read_text())
     listed = next(v for k, v in manifest["stress"].items() if "@3" in k)
     assert [e["name"] for e in listed] == ORDER and all(e["origin"] == "rcrm-harness 0.1.0" for e in listed)
