@@ -85,3 +85,17 @@ def resolve_device(torch: Any, requested: str) -> str:
     if requested == "cuda" and not torch.cuda.is_available():
         raise RuntimeError(f"device=cuda, but torch {torch.__version__} sees no CUDA device here; use device=cpu")
     return requested
+
+
+def check_device(requested: str) -> None:
+    """Before anything is written: `device=cuda` on a machine whose torch sees no GPU is a usage error."""
+    if requested != "cuda":
+        return
+    try:
+        import torch
+    except ImportError:
+        return  # `available()` reports the missing extra
+    if not torch.cuda.is_available():
+        from harness.errors import UsageError
+
+        raise UsageError(f"device=cuda, but torch {torch.__version__} sees no CUDA device here; use device=cpu or auto")

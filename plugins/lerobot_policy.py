@@ -29,7 +29,7 @@ import numpy as np
 from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
 from harness.params import param
 from harness.rng import keyed_generator
-from plugins.checkpoint import missing_modules, resolve_device
+from plugins.checkpoint import check_device, missing_modules, resolve_device
 from plugins.lerobot_folder import STATE_KEY, TASK_KEY, FolderPlan, inspect_folder
 
 INSTALL_HINT = "pip install 'rcrm-harness[lerobot]'"
@@ -60,6 +60,7 @@ class LeRobotPolicy(Backbone):
     @classmethod
     def check_params(cls, params: LeRobotParams) -> None:
         inspect_folder(params.path, params.rename, params.n_action_steps)
+        check_device(params.device)
 
     def __init__(self, params: LeRobotParams) -> None:
         super().__init__(params)

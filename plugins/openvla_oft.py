@@ -30,7 +30,7 @@ import numpy as np
 
 from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
 from harness.params import param
-from plugins.checkpoint import missing_modules, resolve_device
+from plugins.checkpoint import check_device, missing_modules, resolve_device
 from plugins.openvla_oft_folder import CheckpointLayout, inspect_checkpoint, unnorm_key
 
 CHUNK = 8  # NUM_ACTIONS_CHUNK for LIBERO; one forward pass per chunk, executed open loop
@@ -64,6 +64,7 @@ class OpenVLAOFT(Backbone):
     @classmethod
     def check_params(cls, params: OFTParams) -> None:
         inspect_checkpoint(params.checkpoint, params.trust_remote_code)
+        check_device(params.device)
 
     def __init__(self, params: OFTParams) -> None:
         super().__init__(params)

@@ -121,6 +121,19 @@ def test_folder_problems_are_one_line_usage_errors(folders, tmp_path):
         inspect_folder(str(broken), ("observation.images.image:observation.images.front",))
 
 
+def test_cuda_without_a_gpu_is_refused_before_anything_is_written(folders, tmp_path):
+    import torch
+
+    from harness.cli import main
+
+    if torch.cuda.is_available():  # a machine with a GPU accepts device=cuda; the check is for machines without
+        return
+    out = tmp_path / "run"
+    code = main(["--suite", "spatial", "--backbone", "lerobot", "--backbone-opt", f"path={folders['act']}",
+                 "--backbone-opt", "device=cuda", "--tasks", "0", "--episodes", "1", "--out", str(out)])
+    assert code == 2 and not out.exists()
+
+
 def test_an_unloadable_folder_is_one_line_and_exit_2(tmp_path):
     bad = tmp_path / "bad"
     bad.mkdir()
