@@ -36,7 +36,7 @@ class Target:
     pos: np.ndarray
     yaw: float
     gripper: float
-    vmax: float = 0.012  # metres per step
+    vmax: float = 0.0125  # metres per step (the arm tops out near 0.013 at full action)
     gain: float = 0.35  # fraction of the remaining error to close per step
 
 

@@ -25,11 +25,12 @@ from plugins.scripted.scene import Scene
 
 FINGER_GAP = 0.074  # usable opening between the pads (measured 0.076 fully open)
 GRASP_DEPTH = 0.03  # how far below an object's top the grip site goes (the palm sits ~3 cm above it)
-RIM_DEPTH = 0.022
+RIM_DEPTHS = (0.022, 0.017, 0.013)  # grip site below the rim; shallower when the palm would hit what is above
 WALL = 0.006  # bowl wall: the grip site aims this far inside the outer radius
 MIN_ABOVE_SUPPORT = 0.011  # the fingertips reach 1 cm below the grip site
 ENOUGH_ROOM = 0.02  # more clearance than this buys nothing; then less rotation wins
 PREGRASP = 0.06
+COMFORT_REACH = 0.70  # horizontal grip-site distance from the robot base the arm reaches with the hand down
 ANGLES = np.deg2rad(np.arange(0.0, 180.0, 7.5))
 
 
@@ -53,13 +54,23 @@ def horizontal_widths(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _score(room: float, yaw: float, axis: float, prefer: Grasp | None, kind: str) -> float:
     s = min(room, ENOUGH_ROOM) - 0.01 * abs(yaw)
+    if room < 0.0:  # the hand model touches something: only if nothing else fits
+        s -= 0.05 - 2.0 * room
     if prefer is not None and prefer.kind == kind and abs(wrap(axis - prefer.finger_axis)) < 0.2:
         s += 0.004
     return s
 
 
-def plan_grasp(scene: Scene, name: str, prefer: Grasp | None = None, floor: float | None = None) -> Grasp:
-    """A grasp of object `name` from its current geometry; `floor` is the height the fingertips must stay above."""
+def plan_grasp(
+    scene: Scene,
+    name: str,
+    prefer: Grasp | None = None,
+    floor: float | None = None,
+    place_xy: np.ndarray | None = None,
+) -> Grasp:
+    """A grasp of object `name` from its current geometry; `floor` is the height the fingertips must stay above;
+    `place_xy` (where the object's centre will go) steers an off-centre grasp to the side the arm can still reach
+    once the object is there."""
     pts = scene.points(name)
     top, bottom = float(pts[:, 2].max()), float(pts[:, 2].min())
     floor = bottom if floor is None else floor
@@ -68,7 +79,10 @@ def plan_grasp(scene: Scene, name: str, prefer: Grasp | None = None, floor: floa
     widths, centres = horizontal_widths(pts)
     if widths.min() <= FINGER_GAP:
         return _body_grasp(pts, top, bottom, floor, widths, centres, others, prefer)
-    return _rim_grasp(pts, top, others, prefer)
+    reach = None
+    if place_xy is not None:
+        reach = (np.asarray(place_xy, dtype=np.float64), scene.robot_base()[:2])
+    return _rim_grasp(pts, top, others, prefer, reach)
 
 
 def _body_grasp(
@@ -100,20 +114,31 @@ def _body_grasp(
     return best[1]
 
 
-def _rim_grasp(pts: np.ndarray, top: float, others: OBBs, prefer: Grasp | None) -> Grasp:
+def _rim_grasp(
+    pts: np.ndarray, top: float, others: OBBs, prefer: Grasp | None, reach: tuple[np.ndarray, np.ndarray] | None
+) -> Grasp:
     lo, hi = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
     centre = 0.5 * (lo + hi)
     radius = 0.25 * float(np.sum(hi - lo))
     r_grip = radius - WALL
-    z = top - RIM_DEPTH
     best: tuple[float, Grasp] | None = None
     for theta in np.deg2rad(np.arange(0.0, 360.0, 15.0)):
         u = np.array([math.cos(theta), math.sin(theta)])
         xy = centre + u * r_grip
-        pos = np.array([xy[0], xy[1], z])
         yaw = yaw_for_finger_axis(float(theta), 0.0)
-        room = clearance(pos, yaw, others, sweep_up=PREGRASP)
-        score = _score(room, yaw, float(theta), prefer, "rim")
+        for k, depth in enumerate(RIM_DEPTHS):
+            pos = np.array([xy[0], xy[1], top - depth])
+            room = clearance(pos, yaw, others, sweep_up=PREGRASP)
+            if room > 0.004:
+                break
+        score = _score(room, yaw, float(theta), prefer, "rim") - 0.002 * k
+        if reach is not None:
+            # The hand is at the grip point now and at place + (grip - centre) later; past a comfortable reach the
+            # arm cannot hold the hand down and in place.
+            base = reach[1]
+            far_now = float(np.linalg.norm(xy - base)) - COMFORT_REACH
+            far_then = float(np.linalg.norm(reach[0] + (xy - centre) - base)) - COMFORT_REACH
+            score -= 0.5 * (max(far_now, 0.0) + max(far_then, 0.0))
         if best is None or score > best[0]:
             best = (score, Grasp(pos, yaw, "rim", float(theta), room))
     assert best is not None

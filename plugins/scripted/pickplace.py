@@ -41,6 +41,8 @@ class PickPlace:
     phase: str = "approach"
     chunks_in_phase: int = 0
     attempts: int = 0
+    stalls: int = 0
+    bias: np.ndarray = field(default_factory=lambda: np.zeros(2))
     grasp: Grasp | None = None
     hold_offset: np.ndarray | None = None
     history: list[str] = field(default_factory=list)
@@ -51,6 +53,13 @@ class PickPlace:
             self.history.append(phase)
             self.phase = phase
             self.chunks_in_phase = 0
+            self.bias = np.zeros(2)
+
+    def _integrate(self, goal_xy: np.ndarray, eef: np.ndarray) -> np.ndarray:
+        """Aim past a steady xy error: near its reach the arm sags sideways while it moves down, which a pure
+        proportional chunk never removes. The offset builds up over queries within one phase and is capped."""
+        self.bias = np.clip(self.bias + 0.6 * (goal_xy - eef[:2]), -0.02, 0.02)
+        return goal_xy + self.bias
 
     def _destination(self, scene: Scene) -> tuple[np.ndarray, float]:
         """Centre (xy) of where the object goes, and the height of the surface it will rest on or drop past."""
@@ -78,6 +87,9 @@ class PickPlace:
             return bool(np.linalg.norm(offset - self.hold_offset) < 0.02 and scene.touching_gripper(obj))
         return False
 
+    def _stalled(self, scene: Scene) -> bool:
+        return float(np.linalg.norm(scene.eef_vel())) < 0.0005
+
     # -- one query -------------------------------------------------------------------------------------------------
     def target(self, scene: Scene) -> tuple[Target, Status]:
         obj = self.goal.obj
@@ -95,10 +107,13 @@ class PickPlace:
                 return Target(eef + np.array([0, 0, 0.03]), yaw_now, GRIPPER_OPEN), Status("regrasp", "opening")
             self._set("approach")
 
+        if self.phase == "backup":
+            self._set("approach")
+
         if self.phase == "approach":
             if self.attempts >= MAX_ATTEMPTS:
                 return Target(eef, yaw_now, GRIPPER_OPEN), Status("gave-up")
-            self.grasp = g = plan_grasp(scene, obj, self.grasp)
+            self.grasp = g = plan_grasp(scene, obj, self.grasp, place_xy=self._destination(scene)[0])
             pre = g.pos + np.array([0.0, 0.0, PREGRASP])
             over = transit_height(scene, eef, pre, exclude=(obj,), radius=0.05)
             z_transit = max(pre[2], over + CLEAR + 0.05)
@@ -118,15 +133,27 @@ class PickPlace:
         if self.phase == "descend":
             g = self.grasp
             assert g is not None
-            fresh = plan_grasp(scene, obj, g)
+            fresh = plan_grasp(scene, obj, g, place_xy=self._destination(scene)[0])
             if np.linalg.norm(fresh.pos[:2] - g.pos[:2]) > 0.02:
                 self._set("approach")  # the object moved under us
                 return self.target(scene)
             err = g.pos - eef
-            if float(np.linalg.norm(err)) < 0.008 or (abs(err[2]) < 0.012 and self.chunks_in_phase > 3):
+            xy_off = float(np.linalg.norm(err[:2]))
+            if float(np.linalg.norm(err)) < 0.008 or (abs(err[2]) < 0.012 and xy_off < 0.008 and self.chunks_in_phase > 3):
                 self._set("close")
+            elif self.chunks_in_phase > 1 and self._stalled(scene) and (err[2] < -0.015 or xy_off > 0.01):
+                # Stuck on something on the way down (a rim, a wall): back up and come down again, and after
+                # two such stalls count it as a failed attempt so the plan may change.
+                self.stalls += 1
+                if self.stalls % 2 == 0:
+                    self.attempts += 1
+                self._set("backup")
+                return Target(g.pos + np.array([0.0, 0.0, PREGRASP]), g.yaw, GRIPPER_OPEN), Status("backup")
             else:
-                return Target(g.pos, g.yaw, GRIPPER_OPEN, vmax=0.01), Status("descend", f"err={np.linalg.norm(err):.3f}")
+                # Hold height while far off in xy so the fingers come down where they were meant to.
+                goal = g.pos if xy_off < 0.008 else np.array([g.pos[0], g.pos[1], max(g.pos[2], eef[2] - 0.01)])
+                goal = np.r_[self._integrate(g.pos[:2], eef), goal[2]]
+                return Target(goal, g.yaw, GRIPPER_OPEN, vmax=0.008), Status("descend", f"err={np.linalg.norm(err):.3f}")
 
         if self.phase == "close":
             g = self.grasp
@@ -161,7 +188,8 @@ class PickPlace:
 
         if self.phase == "carry":
             xy_err = float(np.linalg.norm(place_xy - eef[:2]))
-            if xy_err < 0.01:
+            # Lowering keeps correcting xy; a hand that stopped short (the arm near its reach) lowers from there.
+            if xy_err < 0.012 or (xy_err < 0.025 and self._stalled(scene)):
                 self._set("lower")
             else:
                 goal = np.array([place_xy[0], place_xy[1], max(carry_z, eef[2] if xy_err > 0.05 else carry_z)])
@@ -173,7 +201,7 @@ class PickPlace:
             if dz < 0.008 or (resting and dz < 0.03):
                 self._set("release")
             else:
-                goal = np.array([place_xy[0], place_xy[1], release_z])
+                goal = np.r_[self._integrate(place_xy, eef), release_z]
                 return Target(goal, yaw, GRIPPER_CLOSE, vmax=0.012 if dz > 0.04 else 0.006), Status("lower", f"dz={dz:.3f}")
 
         if self.phase == "release":

@@ -78,6 +78,10 @@ class Scene:
         """Angular velocity of the grip site (world frame) in radians per control step."""
         return np.array(self.sim.data.get_site_xvelr(GRIP_SITE)) * CONTROL_DT
 
+    def robot_base(self) -> np.ndarray:
+        robot = self.env.robots[0]
+        return np.array(self.sim.data.get_body_xpos(robot.robot_model.root_body))
+
     def gripper_width(self) -> float:
         """Finger joint separation: ~0.078 fully open, ~0 fully closed on nothing."""
         robot = self.env.robots[0]
