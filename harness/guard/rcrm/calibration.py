@@ -5,9 +5,9 @@ every backbone query the step, the proprio at the query, the chunk as received a
 `fit()` replays those episodes through the guard's own feature and reward-center code under the guard's current
 options (variant, weights, context key, models), so one file calibrates every ablation:
 
-1. the workspace box: every clean commanded end-effector target, plus `workspace_margin`;
+1. the workspace box: every clean commanded end-effector goal, plus `workspace_margin` on every side;
 2. the gripper dwell: the longest (<= `gripper_dwell`) for which no clean chunk shows a reversal;
-3. heuristic scales: the 95th percentile of each heuristic feature;
+3. heuristic scales: the 95th percentile of each heuristic feature (a 0/1 feature: 1 / its clean surprisal);
 4. context priors: the clean mean raw total per context key (and per coarser key);
 5. reference distributions: the centered chunk score (the worst action of a chunk) and the centered action score,
    each replayed with the same running centering the guard applies during an episode.
@@ -33,7 +33,7 @@ import numpy as np
 
 from harness.errors import UsageError
 from harness.guard.rcrm.centering import ContextCenter, coarser, context_key
-from harness.guard.rcrm.channels import RewardCenter
+from harness.guard.rcrm.channels import BINARY, RewardCenter
 from harness.guard.rcrm.features import History, Workspace, compute, phase_of, reversal_mask, gripper_signs
 from harness.guard.rcrm.features import sanitize, targets_of
 
@@ -201,7 +201,11 @@ def fit(data: dict[str, Any], params: Any, center: RewardCenter) -> Fitted:
 
     replayed = [(ep, _episode_features(ep, workspace, params.gripper_min, dwell)) for ep in episodes]
     heur = np.vstack([f.heur for _, chunks in replayed for _, f in chunks])
-    center.heur_scales = np.quantile(heur, 0.95, axis=0)
+    scales = np.quantile(heur, 0.95, axis=0)
+    for j in BINARY:
+        freq = (float((heur[:, j] > 0).sum()) + 1.0) / (len(heur) + 2.0)
+        scales[j] = 1.0 / -math.log(freq)
+    center.heur_scales = scales
 
     def key_of(ep: dict[str, Any], ch: dict[str, Any]) -> str:
         return context_key(params.context, int(ep["task_id"]), phase_of(np.asarray(ch["proprio"])), int(ch["step"]),

@@ -4,6 +4,9 @@
 - `heuristic`: minus the sum of the heuristic features, each divided by its clean scale (the 95th percentile of
   the feature on the calibration episodes, but never below a physical floor: a deviation smaller than `floor` in
   action units, ~2.5 mm a step, is not evidence of anything) and capped, so one wild axis cannot drown the rest.
+  A 0/1 feature (a gripper switch late in a chunk) weighs its surprisal on clean data instead: -ln of how often
+  clean actions show it, so a backbone that never switches mid-chunk makes it strong evidence and one that often
+  does makes it weak.
   Without calibration there are no scales and the channel is off.
 - `neural`: minus a learned failure probability (an optional model, see `mlp.py`).
 - `value`: a learned state-value estimate of the predicted next state V(s') (optional model).
@@ -19,14 +22,16 @@ from harness.guard.rcrm.features import HEURISTICS, ChunkFeatures, next_states
 from harness.guard.rcrm.mlp import ScoreModel
 
 CHANNELS = ("rule", "heuristic", "neural", "value")
-HEUR_CAP = 20.0
-# Per heuristic feature: the smallest scale (action units) that counts; late_switch is a 0/1 flag.
-HEUR_FLOOR = np.array([0.05, 0.05, 0.05, 1.0])
+HEUR_CAP = 10.0
+# Per heuristic feature: the smallest scale (action units) that counts. late_switch is a 0/1 flag whose scale is
+# 1 / surprisal of its clean frequency (see calibration.py); its floor caps its weight at 10.
+HEUR_FLOOR = np.array([0.05] * 13 + [0.1])
+BINARY = (HEURISTICS.index("late_switch"),)
 assert len(HEUR_FLOOR) == len(HEURISTICS)
 
 
 def neural_inputs(f: ChunkFeatures) -> np.ndarray:
-    """The `features` input layout: action (7), proprio (8), heuristic features (4), rule features (5)."""
+    """The `features` input layout: action (7), proprio (8), heuristic features (14), rule features (5)."""
     k = len(f.actions)
     return np.hstack([f.actions, np.repeat(f.proprio[None, :], k, axis=0), f.heur, f.rule])
 

@@ -9,13 +9,16 @@ Rule features are violation magnitudes (0 = the check passes):
 - `bounds`: total excess of the axes over [-1, 1];
 - `gripper_invalid`: how far |gripper| falls short of `gripper_min` (robosuite only reads its sign; a command near
   0 is ambiguous);
-- `workspace`: metres by which the commanded end-effector target leaves the workspace box;
+- `workspace`: metres by which the commanded end-effector target leaves the workspace box (and goes further out
+  than the hand already is);
 - `reversal`: 1 for a gripper command in a short run of the opposite sign that the chunk undoes within
   `dwell` steps (open-close-open), an implausible reversal for a gripper that needs ~8 steps to travel.
 
-Heuristic features compare an action with the backbone's own recent behaviour (0 = perfectly consistent):
-- `deviation`: distance of the arm command from the median of the rest of its chunk;
-- `jerk`: distance from the previous action (the last executed one for the first action of a chunk);
+Heuristic features compare an action with the backbone's own recent behaviour (0 = perfectly consistent), per arm
+axis, because a backbone's axes live on very different scales (a scripted expert's rotation commands are ~0.01
+while its translations saturate at 1):
+- `dev<j>`: distance of axis j from the median of the rest of its chunk;
+- `jerk<j>`: change of axis j from the previous action (the last executed one for the first action of a chunk);
 - `magnitude`: how far the arm command's norm is from the running mean norm of the last executed actions;
 - `late_switch`: 1 on a gripper switch in the chunk's last `dwell - 1` actions (a flip the chunk does not undo
   looks like this, and so does a real switch at the end of a chunk: the heuristic only weighs it).
@@ -29,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 RULES = ("nonfinite", "bounds", "gripper_invalid", "workspace", "reversal")
-HEURISTICS = ("deviation", "jerk", "magnitude", "late_switch")
+HEURISTICS = tuple(f"dev{j}" for j in range(6)) + tuple(f"jerk{j}" for j in range(6)) + ("magnitude", "late_switch")
 # OSC_POSE maps an action of 1 to 5 cm (translation) and 0.5 rad (rotation) per step (robosuite osc_pose.json).
 POS_SCALE = 0.05
 ROT_SCALE = 0.5
@@ -69,8 +72,20 @@ class Workspace:
         above = np.maximum(target - self.hi, 0.0)
         return np.linalg.norm(below + above, axis=-1)
 
-    def clip(self, target: np.ndarray) -> np.ndarray:
-        return np.minimum(np.maximum(target, self.lo), self.hi)
+    def outward(self, eef: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """Metres by which each target (n, 3) goes beyond the box *and* beyond where the hand already is: an arm
+        that is outside may stay there or come back, it may not go further out."""
+        eef = np.asarray(eef, dtype=np.float64)[None, :]
+        over = np.maximum(target - np.maximum(self.hi, eef), 0.0)
+        under = np.maximum(np.minimum(self.lo, eef) - target, 0.0)
+        return np.linalg.norm(over + under, axis=-1)
+
+    def stop_outward(self, eef: np.ndarray, delta: np.ndarray) -> np.ndarray:
+        """The commanded translation (metres) with the part that leads further out of the box removed."""
+        eef = np.asarray(eef, dtype=np.float64)
+        hi = np.maximum(self.hi, eef)
+        lo = np.minimum(self.lo, eef)
+        return np.minimum(np.maximum(eef + delta, lo), hi) - eef
 
     @staticmethod
     def around(eef: np.ndarray) -> "Workspace":
@@ -107,9 +122,11 @@ def sanitize(chunk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def targets_of(actions: np.ndarray, eef: np.ndarray) -> np.ndarray:
-    """Where the chunk commands the end effector: the start position plus the cumulative clipped deltas."""
+    """The OSC goal each action sets, taken from `eef` (the position at the query): the arm covers only part of
+    each commanded delta, so summing the deltas of a chunk would overshoot wildly; the exact goal is checked again
+    against the actual position just before each action runs."""
     steps = np.clip(actions[:, :3], -1.0, 1.0) * POS_SCALE
-    return np.asarray(eef, dtype=np.float64)[None, :] + np.cumsum(steps, axis=0)
+    return np.asarray(eef, dtype=np.float64)[None, :] + steps
 
 
 def next_states(actions: np.ndarray, proprio: np.ndarray) -> np.ndarray:
@@ -185,7 +202,7 @@ def compute(
     rule[:, 2] = np.where(finite, np.maximum(gripper_min - np.abs(g), 0.0), 0.0)
     targets = targets_of(actions, proprio[:3])
     if workspace is not None:
-        rule[:, 3] = workspace.excess(targets)
+        rule[:, 3] = workspace.outward(proprio[:3], targets)
     signs = gripper_signs(actions, hist.grip)
     rule[:, 4] = reversal_mask(signs, hist.grip, dwell).astype(float)
     heur = heuristics(actions, hist, signs, dwell)
@@ -201,14 +218,14 @@ def heuristics(actions: np.ndarray, hist: History, signs: np.ndarray, dwell: int
     for i in range(k):
         others = np.delete(arm, i, axis=0)
         if len(others) >= 2:
-            heur[i, 0] = float(np.linalg.norm(arm[i] - np.median(others, axis=0)))
+            heur[i, 0:6] = np.abs(arm[i] - np.median(others, axis=0))
         elif prev is not None:
-            heur[i, 0] = float(np.linalg.norm(arm[i] - prev))
+            heur[i, 0:6] = np.abs(arm[i] - prev)
     before = np.vstack([prev[None, :] if prev is not None else arm[:1], arm[:-1]])
-    heur[:, 1] = np.linalg.norm(arm - before, axis=1)
+    heur[:, 6:12] = np.abs(arm - before)
     if hist.recent_norms:
-        heur[:, 2] = np.abs(np.linalg.norm(arm, axis=1) - float(np.mean(hist.recent_norms)))
-    heur[:, 3] = late_switch_mask(signs, hist.grip, dwell).astype(float)
+        heur[:, 12] = np.abs(np.linalg.norm(arm, axis=1) - float(np.mean(hist.recent_norms)))
+    heur[:, 13] = late_switch_mask(signs, hist.grip, dwell).astype(float)
     return heur
 
 

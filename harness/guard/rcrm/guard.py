@@ -295,7 +295,14 @@ class RcrmGuard(Guard):
             self._trace(step, ev, "pass")
             return chunk
         self.flagged += 1
-        cands = self._free_candidates(ev, obs.proprio, key)
+        # Cheapest first: the rule projection (free, exact for what the rules see), then re-query votes (cost
+        # queries, recover what the channel corrupted), and only then the plan fallback (free but approximate: a
+        # chunk smoothed towards its own median looks more consistent than the backbone's real plan, so it must
+        # not outbid a vote).
+        cands: list[Candidate] = []
+        if sw.project and ev.rule_hits.any():
+            pj = project(ev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, obs.proprio[:3])
+            cands.append(Candidate("project", self._evaluate(pj, obs.proprio, key), 0))
         best = min(cands, key=Candidate.order) if cands else None
         queries = 0
         refused = False
@@ -320,6 +327,11 @@ class RcrmGuard(Guard):
                     pj = project(vev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, obs.proprio[:3])
                     cands.append(Candidate(f"vote{len(samples)}+project", self._evaluate(pj, obs.proprio, key), queries))
                 best = min(cands, key=Candidate.order)
+        if sw.plan and self._want_more(ev, best):
+            base = best.ev if best is not None else ev
+            planned = self._plan(base, obs.proprio, key)
+            if planned is not None:
+                cands.append(Candidate(f"plan({best.name})" if best is not None else "plan", planned, queries))
         chosen = self._choose(ev, cands)
         accepted = chosen is not None
         out = chosen.ev.chunk if chosen is not None else chunk
@@ -330,7 +342,7 @@ class RcrmGuard(Guard):
         if accepted:
             assert chosen is not None
             self._raw = chosen.ev.raw
-            self._intervened(step, chosen.name.split("+")[0].rstrip("0123456789"), len(changed))
+            self._intervened(step, chosen.name.split("+")[0].split("(")[0].rstrip("0123456789"), len(changed))
             why = (f"risk {ev.risk:.3f} -> {chosen.ev.risk:.3f} with {chosen.name} "
                    f"(reduction >= {p.risk_threshold}, {queries} extra queries)")
         else:
@@ -354,30 +366,21 @@ class RcrmGuard(Guard):
         })
         return out
 
-    def _free_candidates(self, ev: Eval, proprio: np.ndarray, key: str) -> list[Candidate]:
-        p, sw = self.params, self.sw
-        out: list[Candidate] = []
-        if sw.project and ev.rule_hits.any():
-            pj = project(ev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, proprio[:3])
-            out.append(Candidate("project", self._evaluate(pj, proprio, key), 0))
-        if sw.plan and ev.suspicious.any():
-            planned = plan_fallback(ev.feats, ev.suspicious)
-            if planned is not None:
-                pev = self._evaluate(planned, proprio, key)
-                if sw.project and pev.rule_hits.any():
-                    pj = project(pev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, proprio[:3])
-                    pev = self._evaluate(pj, proprio, key)
-                out.append(Candidate("plan", pev, 0))
-        return out
+    def _plan(self, base: Eval, proprio: np.ndarray, key: str) -> Eval | None:
+        """Fall back to the consistent part of a chunk: its suspicious actions replaced by the median of the rest."""
+        p = self.params
+        planned = plan_fallback(base.feats, base.suspicious)
+        if planned is None:
+            return None
+        pev = self._evaluate(planned, proprio, key)
+        if self.sw.project and pev.rule_hits.any():
+            pj = project(pev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, proprio[:3])
+            pev = self._evaluate(pj, proprio, key)
+        return pev
 
     def _want_more(self, ev: Eval, best: Candidate | None) -> bool:
-        """Another vote round, unless the best candidate already looks clean or already earns its repair: each
-        round costs `votes` backbone queries, and the episode's budget is better spent on the next bad chunk."""
-        if best is None:
-            return True
-        if not best.ev.flagged:
-            return False
-        return ev.risk - best.ev.risk < self.params.risk_threshold - 1e-9
+        """Another repair step while no candidate looks clean (the budget bounds how many)."""
+        return best is None or best.ev.flagged
 
     def _choose(self, ev: Eval, cands: list[Candidate]) -> Candidate | None:
         """The lowest-risk candidate (then the cheapest), if it lowers the risk by at least `risk_threshold`."""

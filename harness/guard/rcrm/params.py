@@ -43,7 +43,7 @@ class RcrmParams:
     context: tuple[str, ...] = param(CONTEXT_PARTS, choices=CONTEXT_PARTS, help="what the context key is made of")
     bucket: int = param(40, lo=1, hi=10000, help="policy steps per step bucket of the context key")
     prior_count: int = param(8, lo=0, hi=1000000, help="weight (in samples) of the calibrated context mean")
-    workspace_margin: float = param(0.03, lo=0.0, hi=1.0, help="metres added around the calibrated workspace")
+    workspace_margin: float = param(0.08, lo=0.0, hi=1.0, help="metres added around the calibrated workspace")
     gripper_min: float = param(0.5, lo=0.0, hi=1.0, help="|gripper| below this is not a valid command")
     gripper_dwell: int = param(8, lo=0, hi=100, help="a reversal this many steps after a switch is implausible")
     log_limit: int = param(24, lo=0, hi=10000, help="decision records kept per episode (the rest are counted)")

@@ -3,7 +3,7 @@
 Three ways to turn a suspicious chunk into a better one, cheapest first:
 - `project`: the nearest chunk that passes the rules, changing only what a rule objects to: non-finite axes become
   0 (no motion), axes are clipped to [-1, 1], an invalid or reversed gripper command takes the sign of the command
-  before it, and a translation that would leave the workspace is shortened to stop at its edge;
+  before it, and the part of a translation that leads further out of the workspace is removed;
 - `plan`: keep the consistent part of the backbone's own plan: actions whose own score is unusual are replaced by
   the median of the chunk's other actions (gripper by their majority), then projected;
 - `vote`: re-query the backbone (each re-query is a fresh draw of the action channel) and take the per-axis median
@@ -33,13 +33,10 @@ def project(f: ChunkFeatures, hist: History, workspace: Workspace | None, grippe
         else:
             prev = 1.0 if a[i, 6] > 0 else -1.0
     if workspace is not None:
-        pos = np.asarray(eef, dtype=np.float64).copy()
+        pos = np.asarray(eef, dtype=np.float64)
         for i in range(len(a)):
-            target = pos + POS_SCALE * a[i, :3]
-            if workspace.excess(target[None, :])[0] > 0:
-                inside = workspace.clip(target)
-                a[i, :3] = np.clip((inside - pos) / POS_SCALE, -1.0, 1.0)
-            pos = pos + POS_SCALE * a[i, :3]
+            if workspace.outward(pos, (pos + POS_SCALE * a[i, :3])[None, :])[0] > 0:
+                a[i, :3] = workspace.stop_outward(pos, POS_SCALE * a[i, :3]) / POS_SCALE
     return a
 
 
