@@ -25,10 +25,9 @@ from pathlib import Path
 from typing import Any
 
 from harness.config import RunConfig
-from harness.episode import WAIT_STEPS
 from harness.render_threads import configure_render_threads
 from harness.records import EpisodeRecord, RecordWriter, read_records, record_from_json, write_records_atomic
-from harness.worker import EpisodeRunner, EpisodeSpec, pair_key
+from harness.worker import EpisodeRunner, EpisodeSpec, build_record, failed_outcome, guard_label
 
 RETRYABLE_ERRORS = ("WorkerCrashed",)
 
@@ -176,7 +175,8 @@ class LocalExecutor:
                 w.current = None
 
         def crash_record(spec: EpisodeSpec, kind: str, message: str) -> EpisodeRecord:
-            return _error_record(self.config, self.run_id, spec, kind, message)
+            known = (self.backbone_description or {}).get("spec", {})
+            return _error_record(self.config, self.run_id, spec, kind, message, bool(known.get("privileged")))
 
         def replace(w: _Worker, kind: str, message: str) -> None:
             spec = w.current
@@ -283,45 +283,30 @@ def _describe_exit(code: int | None) -> str:
     return f"exit code {code}"
 
 
-def _error_record(config: RunConfig, run_id: str, spec: EpisodeSpec, kind: str, message: str) -> EpisodeRecord:
-    """A record for an episode whose worker never reported back."""
-    from harness.episode import actions_digest
-    from harness.registry import build_registry
-    from harness.config import resolve
-    import numpy as np
-
+def _error_record(
+    config: RunConfig, run_id: str, spec: EpisodeSpec, kind: str, message: str, privileged: bool = False
+) -> EpisodeRecord:
+    """A record for an episode whose worker never reported back (it died, or was killed at its timeout)."""
     resolved = _resolved_cache(config)
     suite = resolved.suite_entry.cls()
     task = suite.task(spec.task_id)
-    bb = resolved.backbone_entry.cls
-    return EpisodeRecord(
+    guard = None
+    if spec.arm == "guarded" and resolved.guard_entry is not None:
+        guard = guard_label(resolved.guard_entry.name, resolved.guard_params)
+        privileged = privileged or bool(resolved.guard_entry.cls.privileged)
+    return build_record(
+        config=config,
         run_id=run_id,
-        suite=suite.name,
-        task_id=spec.task_id,
+        suite_name=suite.name,
+        max_steps=config.max_steps if config.max_steps is not None else suite.max_steps,
+        spec=spec,
         task_name=task.name,
         instruction=task.instruction,
-        original_instruction=task.instruction,
-        init_index=spec.init_index,
-        seed=config.seed,
-        arm=spec.arm,
-        guard=config.guard if spec.arm == "guarded" else None,
-        backbone=bb.name,
-        backbone_version=bb.version,
-        privileged=False,
-        stress_id=spec.stress_id,
-        success=False,
-        steps=0,
-        max_steps=config.max_steps if config.max_steps is not None else suite.max_steps,
-        wait_steps=WAIT_STEPS,
-        policy_queries=0,
-        backbone_queries=0,
-        wall_s=0.0,
-        backbone_s=0.0,
-        error={"type": kind, "message": message, "phase": "worker", "where": ""},
-        pair_key=pair_key(suite.name, spec.task_id, spec.init_index, config.seed, spec.stress_id),
-        actions_digest=actions_digest(np.zeros((0, 7))),
-        attempt=spec.attempt,
-        render=config.render,
+        outcome=failed_outcome(kind, message, "worker", 0.0),
+        backbone_name=resolved.backbone_entry.name,
+        backbone_version=resolved.backbone_entry.cls.version,
+        privileged=privileged,
+        guard=guard,
     )
 
 

@@ -19,7 +19,7 @@ import numpy as np
 from harness.backbone import EpisodeContext
 from harness.config import Resolved, RunConfig, StressCondition, resolve
 from harness.env import TaskEnv
-from harness.episode import WAIT_STEPS, EpisodeOutcome, run_episode
+from harness.episode import WAIT_STEPS, EpisodeOutcome, actions_digest, run_episode
 from harness.guard.base import GuardLayer
 from harness.policy import BackboneLayer, Layer
 from harness.records import EpisodeRecord
@@ -137,7 +137,7 @@ class EpisodeRunner:
             env = self.env_for(spec.task_id)
             init_state = suite.init_states(spec.task_id)[spec.init_index]
         except Exception as exc:  # noqa: BLE001 - an env that cannot be built is this episode's failure
-            outcome = _failed_outcome(exc, "env", time.perf_counter() - started, task.instruction)
+            outcome = failed_outcome(type(exc).__name__, str(exc), "env", time.perf_counter() - started)
         else:
             outcome = run_episode(
                 env,
@@ -183,42 +183,20 @@ class EpisodeRunner:
     def record(
         self, spec: EpisodeSpec, task_name: str, instruction: str, outcome: EpisodeOutcome, trajectory: str | None
     ) -> EpisodeRecord:
-        cfg = self.config
-        guard = None
-        if spec.arm == "guarded" and self.guard is not None:
-            variant = getattr(self.guard.params, "variant", None)
-            guard = f"{self.guard.name}:{variant}" if variant else self.guard.name
-        return EpisodeRecord(
+        guarded = spec.arm == "guarded" and self.guard is not None
+        return build_record(
+            config=self.config,
             run_id=self.run_id,
-            suite=self.suite.name,
-            task_id=spec.task_id,
-            task_name=task_name,
-            instruction=instruction if outcome.instruction_given is None else outcome.instruction_given,
-            original_instruction=instruction,
-            init_index=spec.init_index,
-            seed=cfg.seed,
-            arm=spec.arm,
-            guard=guard,
-            backbone=self.backbone.name,
-            backbone_version=self.backbone.version,
-            privileged=bool(self.spec.privileged or (spec.arm == "guarded" and self.guard is not None and self.guard.privileged)),
-            stress_id=spec.stress_id,
-            success=bool(outcome.success and outcome.error is None),
-            steps=outcome.steps,
+            suite_name=self.suite.name,
             max_steps=self.max_steps,
-            wait_steps=WAIT_STEPS,
-            policy_queries=outcome.queries,
-            backbone_queries=outcome.backbone_queries,
-            wall_s=round(outcome.wall_s, 4),
-            backbone_s=round(outcome.backbone_s, 4),
-            error=outcome.error,
-            pair_key=pair_key(self.suite.name, spec.task_id, spec.init_index, cfg.seed, spec.stress_id),
-            actions_digest=outcome.actions_digest,
-            clipped_actions=outcome.clipped_actions,
-            attempt=spec.attempt,
-            render=cfg.render,
-            stress=outcome.stress,
-            guard_report=outcome.guard,
+            spec=spec,
+            task_name=task_name,
+            instruction=instruction,
+            outcome=outcome,
+            backbone_name=self.backbone.name,
+            backbone_version=self.backbone.version,
+            privileged=bool(self.spec.privileged or (guarded and self.guard.privileged)),
+            guard=guard_label(self.guard.name, self.guard.params) if guarded else None,
             trajectory=trajectory,
         )
 
@@ -241,17 +219,74 @@ class EpisodeRunner:
         return f"trajectories/{name}"
 
 
-def _failed_outcome(exc: BaseException, phase: str, wall: float, instruction: str) -> EpisodeOutcome:
-    from harness.episode import actions_digest
+def guard_label(name: str, params: Any) -> str:
+    """The record's `guard` field: the guard's name, with `:variant` when its parameters name one."""
+    variant = getattr(params, "variant", None)
+    return f"{name}:{variant}" if variant else name
 
+
+def build_record(
+    *,
+    config: RunConfig,
+    run_id: str,
+    suite_name: str,
+    max_steps: int,
+    spec: EpisodeSpec,
+    task_name: str,
+    instruction: str,
+    outcome: EpisodeOutcome,
+    backbone_name: str,
+    backbone_version: str,
+    privileged: bool,
+    guard: str | None,
+    trajectory: str | None = None,
+) -> EpisodeRecord:
+    """The one place an episode record is made, for finished episodes and for those a worker never reported."""
+    return EpisodeRecord(
+        run_id=run_id,
+        suite=suite_name,
+        task_id=spec.task_id,
+        task_name=task_name,
+        instruction=instruction if outcome.instruction_given is None else outcome.instruction_given,
+        original_instruction=instruction,
+        init_index=spec.init_index,
+        seed=config.seed,
+        arm=spec.arm,
+        guard=guard,
+        backbone=backbone_name,
+        backbone_version=backbone_version,
+        privileged=privileged,
+        stress_id=spec.stress_id,
+        success=bool(outcome.success and outcome.error is None),
+        steps=outcome.steps,
+        max_steps=max_steps,
+        wait_steps=WAIT_STEPS,
+        policy_queries=outcome.queries,
+        backbone_queries=outcome.backbone_queries,
+        wall_s=round(outcome.wall_s, 4),
+        backbone_s=round(outcome.backbone_s, 4),
+        error=outcome.error,
+        pair_key=pair_key(suite_name, spec.task_id, spec.init_index, config.seed, spec.stress_id),
+        actions_digest=outcome.actions_digest,
+        clipped_actions=outcome.clipped_actions,
+        attempt=spec.attempt,
+        render=config.render,
+        stress=outcome.stress,
+        guard_report=outcome.guard,
+        trajectory=trajectory,
+    )
+
+
+def failed_outcome(error_type: str, message: str, phase: str, wall: float) -> EpisodeOutcome:
+    """The outcome of an episode that never ran its loop (no env, or a worker that died or hung)."""
     empty = np.zeros((0, 7))
     return EpisodeOutcome(
         success=False,
         steps=0,
         queries=0,
         backbone_queries=0,
-        instruction_given=instruction,
-        error={"type": type(exc).__name__, "message": str(exc)[:2000], "phase": phase, "where": ""},
+        instruction_given=None,
+        error={"type": error_type, "message": message[:2000], "phase": phase, "where": ""},
         executed=empty,
         actions_digest=actions_digest(empty),
         wall_s=wall,
