@@ -20,7 +20,7 @@ import numpy as np
 
 from plugins.scripted.control import wrap, yaw_for_finger_axis
 from plugins.scripted.hand import OPEN_WIDTH, clearance, near
-from plugins.scripted.obb import OBBs
+from plugins.scripted.obb import OBBs, separation
 from plugins.scripted.scene import Scene
 
 FINGER_GAP = 0.074  # usable opening between the pads (measured 0.076 fully open)
@@ -143,6 +143,41 @@ def _rim_grasp(
             best = (score, Grasp(pos, yaw, "rim", float(theta), room))
     assert best is not None
     return best[1]
+
+
+def extraction_shift(scene: Scene, name: str, lift: float = 0.08) -> np.ndarray:
+    """Horizontal move that frees object `name` to be lifted straight up by `lift`: zero when nothing hangs over it.
+
+    A bowl at the back of an open drawer sits partly under the cabinet's top; lifting it straight catches its rim.
+    Only obstacles that start above the object's lower part count (drawer walls and floors it can slide along do
+    not); the smallest shift that clears the lifted object wins."""
+    box = scene._object_obb(name)
+    c, rot, half = box.center[0], box.rot[0], box.half[0]
+    bottom = float(scene.box(name).lo[2])
+    over = near(scene.obstacles(exclude=(name,)), c, 0.2)
+    if len(over) == 0:
+        return np.zeros(3)
+    lo, _ = over.aabb()
+    over = over.select(lo[:, 2] > bottom + 0.02)
+    if len(over) == 0:
+        return np.zeros(3)
+    up = np.array([0.0, 0.0, 0.5 * lift])
+
+    def gap(shift: np.ndarray) -> float:
+        return float(separation(c + shift + up, rot, half + np.abs(rot.T @ up), over).min())
+
+    if gap(np.zeros(3)) > 0.003:
+        return np.zeros(3)
+    for dist in (0.01, 0.02, 0.03, 0.04, 0.05, 0.06):
+        best = None
+        for ang in np.deg2rad(np.arange(0.0, 360.0, 22.5)):
+            d = np.array([math.cos(ang), math.sin(ang), 0.0]) * dist
+            g = gap(d)
+            if g > 0.003 and (best is None or g > best[0]):
+                best = (g, d)
+        if best is not None:
+            return best[1]
+    return np.zeros(3)
 
 
 def transit_height(scene: Scene, start: np.ndarray, end: np.ndarray, exclude: tuple[str, ...], radius: float) -> float:

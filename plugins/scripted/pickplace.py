@@ -16,7 +16,7 @@ import numpy as np
 
 from plugins.scripted.control import GRIPPER_CLOSE, GRIPPER_OPEN, Target, wrap, yaw_of
 from plugins.scripted.goals import Subgoal
-from plugins.scripted.grasp import Grasp, plan_grasp, transit_height
+from plugins.scripted.grasp import Grasp, extraction_shift, plan_grasp, transit_height
 from plugins.scripted.scene import Scene
 
 PREGRASP = 0.06  # height of the pre-grasp pose above the grasp
@@ -42,6 +42,7 @@ class PickPlace:
     chunks_in_phase: int = 0
     attempts: int = 0
     stalls: int = 0
+    extract: np.ndarray | None = None
     bias: np.ndarray = field(default_factory=lambda: np.zeros(2))
     grasp: Grasp | None = None
     hold_offset: np.ndarray | None = None
@@ -97,7 +98,7 @@ class PickPlace:
         yaw_now = yaw_of(scene.eef_mat())
         self.chunks_in_phase += 1
 
-        if self.phase in ("lift", "carry", "lower") and not self._held(scene):
+        if self.phase in ("extract", "lift", "carry", "lower") and not self._held(scene):
             self.attempts += 1
             self.hold_offset = None
             self._set("regrasp")
@@ -167,6 +168,16 @@ class PickPlace:
                 self.hold_offset = None
                 self._set("regrasp")
                 return self.target(scene)
+            self.extract = extraction_shift(scene, obj)
+            self._set("extract" if float(np.linalg.norm(self.extract)) > 0 else "lift")
+
+        if self.phase == "extract":
+            # Slide out from under whatever hangs over the object, barely lifted, before lifting it.
+            g = self.grasp
+            assert g is not None and self.extract is not None
+            goal = g.pos + self.extract + np.array([0.0, 0.0, 0.006])
+            if float(np.linalg.norm((goal - eef)[:2])) > 0.006 and self.chunks_in_phase < 4:
+                return Target(goal, g.yaw, GRIPPER_CLOSE, vmax=0.006), Status("extract", f"shift={np.round(self.extract, 3)}")
             self._set("lift")
 
         dest_xy, support = self._destination(scene)
@@ -197,8 +208,9 @@ class PickPlace:
 
         if self.phase == "lower":
             dz = eef[2] - release_z
-            resting = self.goal.target is not None and scene.has_object(self.goal.target) and scene.in_contact(obj, self.goal.target)
-            if dz < 0.008 or (resting and dz < 0.03):
+            # Let go once the object sits on something near the release height, or the hand cannot go lower.
+            resting = dz < 0.04 and (scene.touches_other_than_robot(obj) or (self.chunks_in_phase > 1 and self._stalled(scene)))
+            if dz < 0.008 or resting:
                 self._set("release")
             else:
                 goal = np.r_[self._integrate(place_xy, eef), release_z]

@@ -214,6 +214,30 @@ class Scene:
         center = rot @ (0.5 * (lo + hi)) + origin
         return OBBs(center[None], rot[None], (0.5 * (hi - lo))[None], (name,))
 
+    def _geom_owner_mask(self, name: str) -> np.ndarray:
+        mask = np.zeros(self.model.ngeom, dtype=bool)
+        root = self.env.obj_body_id[name]
+        in_tree = np.zeros(self.model.nbody, dtype=bool)
+        in_tree[root] = True
+        for b in range(root + 1, self.model.nbody):
+            in_tree[b] = in_tree[self.model.body_parentid[b]]
+        mask[in_tree[self.model.geom_bodyid]] = True
+        return mask
+
+    def touches_other_than_robot(self, name: str) -> bool:
+        """The object `name` touches something that is neither itself nor the robot (a support, a wall)."""
+        mine = self._geom_owner_mask(name)
+        robot_root = self.model.body_rootid[self.sim.model.body_name2id(self.env.robots[0].robot_model.root_body)]
+        robot = self.model.body_rootid[self.model.geom_bodyid] == robot_root
+        for i in range(self.data.ncon):
+            c = self.data.contact[i]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            if mine[g1] != mine[g2]:
+                other = g2 if mine[g1] else g1
+                if not robot[other]:
+                    return True
+        return False
+
     def in_contact(self, a: str, b: str) -> bool:
         return bool(self.env.check_contact(self.env.get_object(a), self.env.get_object(b)))
 
