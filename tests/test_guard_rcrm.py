@@ -227,9 +227,9 @@ def test_each_rule_fires_on_its_input_only(rule, corrupt):
 
 def test_workspace_rule_fires_on_a_target_outside_the_box():
     c = clean_chunk()
-    c[:, 2] = -1.0  # 5 cm down per step
-    hits = rules_of(c, eef=START + np.array([0, 0, -0.2]))
-    assert hits["workspace"] and hits["workspace"][0] == 2  # 0.2 + 3 * 0.05 > 0.3 at the third action
+    c[4, 2] = -1.0  # 5 cm down, from 28 cm below the start: past the box's 30 cm
+    hits = rules_of(c, eef=START + np.array([0, 0, -0.28]))
+    assert hits["workspace"] == [4]
     assert all(v == [] for k, v in hits.items() if k != "workspace")
 
 
@@ -438,7 +438,7 @@ def test_calibration_replays_under_each_variant(calibration_file):
     for ep in data["episodes"]:
         hist = History()
         for ch in ep["chunks"]:
-            t = np.asarray(ch["proprio"][:3]) + np.cumsum(np.asarray(ch["actions"])[: ch["executed"], :3] * 0.05, axis=0)
+            t = np.asarray(ch["proprio"][:3]) + np.asarray(ch["actions"])[: ch["executed"], :3] * 0.05
             assert (full.workspace.excess(t) == 0).all()
 
 
@@ -484,3 +484,16 @@ def test_out_of_the_box_only_rules_trigger():
     assert rep["flagged"] == 0, "in-bounds bursts break no rule: without calibration nothing else can flag them"
     rep, executed, _ = drive(make_guard(), lambda arm, ep: smooth(arm, ep) * 4, ep=4, steps=80)
     assert rep["interventions"] > 0 and np.abs(executed).max() <= 1.0
+
+
+def test_reversal_rule_leaves_an_ambiguous_trailing_pattern_alone():
+    hist = History()
+    for _ in range(20):
+        hist.push(np.r_[np.zeros(6), 1.0])
+    c = clean_chunk()
+    c[:, 6] = -1.0
+    c[6:, 6] = 1.0  # released for six steps, closed for the last two: a release hit by a flip, or a long flip?
+    assert rules_of(c, hist)["reversal"] == []
+    c[:, 6] = 1.0
+    c[3, 6] = -1.0  # a single open step inside a closed chunk: unambiguous
+    assert rules_of(c, hist)["reversal"] == [3]

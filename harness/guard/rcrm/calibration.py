@@ -6,7 +6,8 @@ every backbone query the step, the proprio at the query, the chunk as received a
 options (variant, weights, context key, models), so one file calibrates every ablation:
 
 1. the workspace box: every clean commanded end-effector goal, plus `workspace_margin` on every side;
-2. the gripper dwell: the longest (<= `gripper_dwell`) for which no clean chunk shows a reversal;
+2. the gripper dwell: the longest (<= `gripper_dwell`) for which no clean chunk shows a reversal, and whether the
+   backbone ever switches its gripper late in a chunk (if never, over >= 1000 actions, such a switch is a reversal);
 3. heuristic scales: the 95th percentile of each heuristic feature (a 0/1 feature: 1 / its clean surprisal);
 4. context priors: the clean mean raw total per context key (and per coarser key);
 5. reference distributions: the centered chunk score (the worst action of a chunk) and the centered action score,
@@ -41,6 +42,7 @@ KIND = "rcrm-calibration"
 SCHEMA_VERSION = 1
 TAU_MIN = 0.5  # score units; the tail beyond the worst clean score never falls off faster than this
 MIN_REFERENCE = 20  # fewer clean chunks than this cannot calibrate a 5% false-alarm rate
+STRICT_MIN_ACTIONS = 1000
 
 
 @dataclass
@@ -87,10 +89,11 @@ class Fitted:
     action_ref: Reference | None = None
     workspace: Workspace | None = None
     dwell: int = 4
+    strict_switch: bool = False
     meta: dict[str, Any] = field(default_factory=dict)
 
     def describe(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"calibrated": self.calibrated, "dwell": self.dwell}
+        out: dict[str, Any] = {"calibrated": self.calibrated, "dwell": self.dwell, "strict_switch": self.strict_switch}
         if self.workspace is not None:
             out["workspace"] = self.workspace.as_dict()
         if self.calibrated:
@@ -150,14 +153,15 @@ def collect(records: list[Any], meta: dict[str, Any]) -> dict[str, Any]:
 # -- fitting -------------------------------------------------------------------------------------------------------
 
 
-def _episode_features(episode: dict[str, Any], workspace: Workspace | None, gripper_min: float, dwell: int):
+def _episode_features(episode: dict[str, Any], workspace: Workspace | None, gripper_min: float, dwell: int,
+                      strict: bool = False):
     """Replay one clean episode through the feature code: (chunk dict, ChunkFeatures) per query."""
     hist = History()
     out = []
     for ch in episode["chunks"]:
         actions = np.asarray(ch["actions"], dtype=np.float64)
         proprio = np.asarray(ch["proprio"], dtype=np.float64)
-        f = compute(actions, hist, proprio, workspace, gripper_min, dwell)
+        f = compute(actions, hist, proprio, workspace, gripper_min, dwell, strict)
         out.append((ch, f))
         for a in actions[: int(ch["executed"])]:
             hist.push(a)
@@ -201,6 +205,12 @@ def fit(data: dict[str, Any], params: Any, center: RewardCenter) -> Fitted:
 
     replayed = [(ep, _episode_features(ep, workspace, params.gripper_min, dwell)) for ep in episodes]
     heur = np.vstack([f.heur for _, chunks in replayed for _, f in chunks])
+    late = int((heur[:, BINARY[0]] > 0).sum())
+    # A backbone seen to never switch its gripper late in a chunk (over enough actions to say so) gets the strict
+    # reversal rule; one that does switch late keeps only the heuristic evidence.
+    strict = late == 0 and len(heur) >= STRICT_MIN_ACTIONS
+    if strict:
+        replayed = [(ep, _episode_features(ep, workspace, params.gripper_min, dwell, True)) for ep in episodes]
     scales = np.quantile(heur, 0.95, axis=0)
     for j in BINARY:
         freq = (float((heur[:, j] > 0).sum()) + 1.0) / (len(heur) + 2.0)
@@ -261,5 +271,6 @@ def fit(data: dict[str, Any], params: Any, center: RewardCenter) -> Fitted:
         action_ref=Reference.of(action_scores),
         workspace=workspace,
         dwell=dwell,
+        strict_switch=strict,
         meta=meta,
     )

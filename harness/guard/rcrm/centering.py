@@ -5,8 +5,11 @@ A context key names the task, the gripper phase read from the observation, and a
 (`t3|closed|b2`). The running mean of each key starts from the calibration's clean mean for that key (weighted
 as `prior_count` samples, so the episode's own actions can move it), falling back to coarser keys
 (`*|closed|b2`, then `*|*|*`) for contexts the calibration never saw, and is updated with the raw total of every
-action the guard lets through. The state is reset at every episode start, so an episode's decisions never depend
-on which episodes a worker ran before it.
+action the channel delivered, as received (before any repair), as it is executed: the center follows what the
+channel currently delivers, so a steady, harmless degradation (a little noise on every action) stops looking
+unusual after a few chunks while a burst still stands out against it. (Updating with the repaired actions instead
+would keep the center at the repaired level, and every received chunk would stay "unusual" for ever.) The state is
+reset at every episode start, so an episode's decisions never depend on which episodes a worker ran before it.
 """
 
 from __future__ import annotations

@@ -12,7 +12,9 @@ Rule features are violation magnitudes (0 = the check passes):
 - `workspace`: metres by which the commanded end-effector target leaves the workspace box (and goes further out
   than the hand already is);
 - `reversal`: 1 for a gripper command in a short run of the opposite sign that the chunk undoes within
-  `dwell` steps (open-close-open), an implausible reversal for a gripper that needs ~8 steps to travel.
+  `dwell` steps (open-close-open), an implausible reversal for a gripper that needs ~8 steps to travel; and, for a
+  backbone whose clean chunks never switch the gripper late in a chunk (the calibration knows), the trailing run
+  after such a switch.
 
 Heuristic features compare an action with the backbone's own recent behaviour (0 = perfectly consistent), per arm
 axis, because a backbone's axes live on very different scales (a scripted expert's rotation commands are ~0.01
@@ -149,7 +151,10 @@ def gripper_signs(actions: np.ndarray, start: float) -> np.ndarray:
 
 def reversal_mask(signs: np.ndarray, start: float, dwell: int) -> np.ndarray:
     """True for commands in a run shorter than `dwell` whose neighbours on both sides have the other sign.
-    The left neighbour of the chunk's first run is the last executed command."""
+    The left neighbour of the chunk's first run is the last executed command. When the right neighbour is the
+    chunk's last run and shorter than the run itself (close, open x6, close x2), it is the last run that may be the
+    corruption (a real release followed by a flip), so the rule stays silent and leaves the case to the heuristics
+    and a re-query."""
     k = len(signs)
     mask = np.zeros(k, dtype=bool)
     if dwell <= 1 or k == 0:
@@ -165,6 +170,9 @@ def reversal_mask(signs: np.ndarray, start: float, dwell: int) -> np.ndarray:
         i = j + 1
     for r in range(1, len(runs) - 1):
         first, length, sign = runs[r]
+        right_open = r + 1 == len(runs) - 1
+        if right_open and runs[r + 1][1] < length:
+            continue
         if length < dwell and runs[r - 1][2] == runs[r + 1][2] != sign:
             mask[first - 1 : first - 1 + length] = True
     return mask
@@ -189,7 +197,10 @@ def compute(
     workspace: Workspace | None,
     gripper_min: float,
     dwell: int,
+    strict_switch: bool = False,
 ) -> ChunkFeatures:
+    """`strict_switch`: the calibration saw this backbone never switch its gripper late in a chunk, so such a
+    switch also counts as an implausible reversal (a flip hitting the end of a chunk)."""
     actions, finite = sanitize(chunk)
     k = len(actions)
     raw = np.asarray(chunk, dtype=np.float64)
@@ -204,7 +215,12 @@ def compute(
     if workspace is not None:
         rule[:, 3] = workspace.outward(proprio[:3], targets)
     signs = gripper_signs(actions, hist.grip)
-    rule[:, 4] = reversal_mask(signs, hist.grip, dwell).astype(float)
+    reversal = reversal_mask(signs, hist.grip, dwell)
+    if strict_switch:
+        late = late_switch_mask(signs, hist.grip, dwell)
+        for i in np.flatnonzero(late):
+            reversal[i:] = True  # the whole trailing run that follows the late switch
+    rule[:, 4] = reversal.astype(float)
     heur = heuristics(actions, hist, signs, dwell)
     heur[~finite] = 0.0
     return ChunkFeatures(actions, finite, rule, heur, np.asarray(proprio, dtype=np.float64), targets)

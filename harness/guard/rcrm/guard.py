@@ -235,7 +235,8 @@ class RcrmGuard(Guard):
 
     def _evaluate(self, chunk: np.ndarray, proprio: np.ndarray, key: str) -> Eval:
         p = self.params
-        f = compute(chunk, self.hist, proprio, self.workspace, p.gripper_min, self.fitted.dwell)
+        f = compute(chunk, self.hist, proprio, self.workspace, p.gripper_min, self.fitted.dwell,
+                    self.fitted.strict_switch)
         raw, channels = self.center.raw(f)
         mean, count = self.cc.before(key)
         mu = mean if self.sw.center else 0.0
@@ -296,9 +297,9 @@ class RcrmGuard(Guard):
             return chunk
         self.flagged += 1
         # Cheapest first: the rule projection (free, exact for what the rules see), then re-query votes (cost
-        # queries, recover what the channel corrupted), and only then the plan fallback (free but approximate: a
-        # chunk smoothed towards its own median looks more consistent than the backbone's real plan, so it must
-        # not outbid a vote).
+        # queries, recover what the channel corrupted), and the plan fallback only when no re-query was possible
+        # (free but approximate: a chunk smoothed towards its own median looks more consistent than the backbone's
+        # real plan, so it must not outbid a vote).
         cands: list[Candidate] = []
         if sw.project and ev.rule_hits.any():
             pj = project(ev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, obs.proprio[:3])
@@ -327,7 +328,7 @@ class RcrmGuard(Guard):
                     pj = project(vev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, obs.proprio[:3])
                     cands.append(Candidate(f"vote{len(samples)}+project", self._evaluate(pj, obs.proprio, key), queries))
                 best = min(cands, key=Candidate.order)
-        if sw.plan and self._want_more(ev, best):
+        if sw.plan and self._want_more(ev, best) and queries == 0:
             base = best.ev if best is not None else ev
             planned = self._plan(base, obs.proprio, key)
             if planned is not None:
@@ -341,7 +342,6 @@ class RcrmGuard(Guard):
             out = chunk
         if accepted:
             assert chosen is not None
-            self._raw = chosen.ev.raw
             self._intervened(step, chosen.name.split("+")[0].split("(")[0].rstrip("0123456789"), len(changed))
             why = (f"risk {ev.risk:.3f} -> {chosen.ev.risk:.3f} with {chosen.name} "
                    f"(reduction >= {p.risk_threshold}, {queries} extra queries)")
@@ -402,10 +402,6 @@ class RcrmGuard(Guard):
             return action
         fixed = project(f, self.hist, self.workspace, p.gripper_min, 0, obs.proprio[:3])[0]
         step = int(obs.step)
-        if self._raw is not None and self._pos < len(self._raw):
-            g = compute(fixed[None, :], self.hist, obs.proprio, self.workspace, p.gripper_min, 0)
-            self._raw = self._raw.copy()
-            self._raw[self._pos] = float(self.center.raw(g)[0][0])
         self._intervened(step, "action", 1)
         self._log({
             "step": step,

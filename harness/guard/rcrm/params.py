@@ -40,7 +40,7 @@ class RcrmParams:
     max_latency_s: float = param(0.0, lo=0.0, hi=1e6, help="C_max: added wall time per episode (0 = no cap; "
                                  "a cap makes decisions depend on machine speed)")
     votes: int = param(2, lo=1, hi=16, help="re-queries per vote round")
-    context: tuple[str, ...] = param(CONTEXT_PARTS, choices=CONTEXT_PARTS, help="what the context key is made of")
+    context: tuple[str, ...] = param(("task", "phase"), choices=CONTEXT_PARTS, help="what the context key is made of")
     bucket: int = param(40, lo=1, hi=10000, help="policy steps per step bucket of the context key")
     prior_count: int = param(8, lo=0, hi=1000000, help="weight (in samples) of the calibrated context mean")
     workspace_margin: float = param(0.08, lo=0.0, hi=1.0, help="metres added around the calibrated workspace")

@@ -17,15 +17,15 @@ from collections import Counter
 
 import numpy as np
 
-from harness.guard.rcrm.features import POS_SCALE, ChunkFeatures, History, Workspace, gripper_signs, reversal_mask
+from harness.guard.rcrm.features import POS_SCALE, ChunkFeatures, History, Workspace
 
 
 def project(f: ChunkFeatures, hist: History, workspace: Workspace | None, gripper_min: float, dwell: int,
             eef: np.ndarray) -> np.ndarray:
     a = f.actions.copy()  # non-finite entries are already 0
     np.clip(a, -1.0, 1.0, out=a)
-    signs = gripper_signs(a, hist.grip)
-    bad = reversal_mask(signs, hist.grip, dwell) | (np.abs(a[:, 6]) < gripper_min) | ~f.finite
+    # The reversal rule's own verdict (it knows the calibrated dwell and whether late switches are plausible).
+    bad = (f.rule[:, 4] > 0) | (np.abs(a[:, 6]) < gripper_min) | ~f.finite
     prev = hist.grip
     for i in range(len(a)):
         if bad[i]:
