@@ -497,3 +497,28 @@ def test_reversal_rule_leaves_an_ambiguous_trailing_pattern_alone():
     c[:, 6] = 1.0
     c[3, 6] = -1.0  # a single open step inside a closed chunk: unambiguous
     assert rules_of(c, hist)["reversal"] == [3]
+
+
+def test_a_late_switch_is_a_reversal_only_for_a_backbone_calibrated_never_to_switch_late():
+    hist = History()
+    for _ in range(20):
+        hist.push(np.r_[np.zeros(6), 1.0])
+    c = clean_chunk()
+    c[:, 6] = 1.0
+    c[6:, 6] = -1.0  # opens for the last two actions of a closed chunk: a real release or a flip
+    proprio = np.r_[START, 0, 0, 0, 0.04, -0.04]
+    lenient = compute(c, hist, proprio, WS, 0.5, 8, strict_switch=False)
+    strict = compute(c, hist, proprio, WS, 0.5, 8, strict_switch=True)
+    assert not lenient.rule[:, 4].any() and lenient.heur[6, -1] == 1.0
+    assert np.flatnonzero(strict.rule[:, 4]).tolist() == [6, 7]
+    # Calibrated on chunks that never switch late (1000+ actions), the guard turns strict; with one late switch
+    # among its clean chunks it would not.
+    chunks = []
+    for i in range(130):
+        a = np.zeros((8, 7))
+        a[:, 6] = 1.0 if (i // 10) % 2 else -1.0  # switches only at chunk starts
+        chunks.append({"step": 8 * i, "proprio": proprio.tolist(), "actions": a.tolist(), "executed": 8})
+    doc = {"type": KIND, "schema_version": SCHEMA_VERSION, "episodes": [{"task_id": 0, "chunks": chunks}]}
+    assert fit(doc, RcrmParams(), make_guard().center).strict_switch is True
+    chunks[7]["actions"][7][6] = 1.0
+    assert fit(doc, RcrmParams(), make_guard().center).strict_switch is False
