@@ -38,6 +38,7 @@ class Target:
     gripper: float
     vmax: float = 0.0125  # metres per step (the arm tops out near 0.013 at full action)
     gain: float = 0.35  # fraction of the remaining error to close per step
+    accel: float | None = None  # cap on the change of per-step velocity (m/step^2); None = as fast as the arm goes
 
 
 def rot_z(yaw: float) -> np.ndarray:
@@ -102,6 +103,11 @@ def chunk(
         speed = float(np.linalg.norm(vd))
         if speed > target.vmax:
             vd *= target.vmax / speed
+        if target.accel is not None:
+            dv = vd - v
+            n_dv = float(np.linalg.norm(dv))
+            if n_dv > target.accel:
+                vd = v + dv * (target.accel / n_dv)
         a = np.clip((vd - POS_ALPHA * v) / POS_BETA, -1.0, 1.0)
         v = POS_ALPHA * v + POS_BETA * a
         p = p + v

@@ -25,6 +25,7 @@ RELEASE_GAP = 0.012  # object bottom above the support when the gripper opens
 CLOSE_CHUNKS = 2  # 16 steps: the Panda fingers need ~10 steps to close
 RELEASE_CHUNKS = 1
 MAX_ATTEMPTS = 4
+HELD_ACCEL = 0.003  # m/step^2 while carrying: a jerk can shake a rim-pinched bowl loose
 
 
 @dataclass
@@ -82,10 +83,11 @@ class PickPlace:
         obj = self.goal.obj
         if scene.grasping(obj):
             return True
-        # A pinched rim may touch one pad only for a moment; a hand still holding it keeps the object close.
-        if self.hold_offset is not None and scene.gripper_width() > 0.004:
+        # MuJoCo's contacts on a pinched rim flicker (both finger contacts can vanish for a step while the object
+        # still moves with the hand): an object that kept its offset to a not-fully-closed hand is still held.
+        if self.hold_offset is not None and scene.gripper_width() > 0.003:
             offset = scene.eef_pos() - scene.body_pos(obj)
-            return bool(np.linalg.norm(offset - self.hold_offset) < 0.02 and scene.touching_gripper(obj))
+            return bool(np.linalg.norm(offset - self.hold_offset) < 0.02)
         return False
 
     def _stalled(self, scene: Scene) -> bool:
@@ -195,7 +197,7 @@ class PickPlace:
                 self._set("carry")
             else:
                 goal = np.array([eef[0], eef[1], carry_z + 0.01])
-                return Target(goal, yaw, GRIPPER_CLOSE), Status("lift", f"dz={carry_z - eef[2]:.3f}")
+                return Target(goal, yaw, GRIPPER_CLOSE, accel=HELD_ACCEL), Status("lift", f"dz={carry_z - eef[2]:.3f}")
 
         if self.phase == "carry":
             xy_err = float(np.linalg.norm(place_xy - eef[:2]))
@@ -204,7 +206,7 @@ class PickPlace:
                 self._set("lower")
             else:
                 goal = np.array([place_xy[0], place_xy[1], max(carry_z, eef[2] if xy_err > 0.05 else carry_z)])
-                return Target(goal, yaw, GRIPPER_CLOSE), Status("carry", f"xy_err={xy_err:.3f}")
+                return Target(goal, yaw, GRIPPER_CLOSE, accel=HELD_ACCEL), Status("carry", f"xy_err={xy_err:.3f}")
 
         if self.phase == "lower":
             dz = eef[2] - release_z
