@@ -9,8 +9,9 @@ initialised LeRobot ACT policy with 8-action chunks when `lerobot` is importable
 2. the harness with one worker (on-demand rendering, fast reset, warm env);
 3. the harness with one worker per core (and, for the camera backbone, the same with `LP_NUM_THREADS` = cores, to
    show the render-thread split);
-4. the floor: physics alone (a step with no render, measured here) x (steps + 10 wait steps), plus the renders the
-   backbone consumes x the time of one render, plus the backbone's own time, for the episodes of row 2.
+4. the floor: the same episodes in one process, timed by the env itself: time inside `env.step` (physics and
+   controller, plus the renders the backbone consumes, which are all the renders done) plus the backbone's own
+   time. "(2) time / (4) time" is the episode wall time over that floor, in that same process and run.
 
 Every row is measured the same way, from per-episode times (reset to last step, env construction excluded, as the
 records' `wall_s`): episodes/min = workers x 60 x episodes / total episode time, i.e. the steady state of workers
@@ -86,6 +87,26 @@ def _probe_naive(config_json: str, episodes: int) -> dict[str, Any]:
     return {"episodes": out}
 
 
+def _probe_floor(config_json: str, episodes: int) -> dict[str, Any]:
+    """The episodes of row 2 in one process, with the env's own clocks: time in `env.step` (physics, controller and
+    the renders that were consumed, nothing else) plus the backbone's time is the floor; the episode wall time
+    around it is what the harness adds (reset, observations, policy stack)."""
+    from harness.config import RunConfig
+    from harness.worker import EpisodeRunner, EpisodeSpec
+
+    config = RunConfig(**json.loads(config_json))
+    runner = EpisodeRunner(config, "floor", None)
+    env = runner.env_for(0)
+    out = []
+    for i in range(episodes):
+        step_s, render_s = env.step_s, env.cameras.render_s
+        r = runner.run(EpisodeSpec(i, 0, i, "unguarded", "none"))
+        out.append({"wall_s": r.wall_s, "step_s": env.step_s - step_s, "render_s": env.cameras.render_s - render_s,
+                    "backbone_s": r.backbone_s, "steps": r.steps, "renders": r.policy_queries})
+    runner.close()
+    return {"episodes": out}
+
+
 def _probe_memory(config_json: str, episodes: int) -> dict[str, Any]:
     from harness.config import RunConfig
     from harness.worker import EpisodeRunner, EpisodeSpec
@@ -155,12 +176,6 @@ def _harness(config_kw: dict[str, Any], env: dict[str, str] | None = None) -> di
             "total_s": times[-1] - start, "constructions": executor.env_constructions}
 
 
-def _floor(records: list[Any], micro: dict[str, float], cameras: tuple[str, ...]) -> float:
-    render = sum(micro[f"render_{c}_s"] for c in cameras)
-    total = sum((r.steps + WAIT) * micro["step_s"] + r.policy_queries * render + r.backbone_s for r in records)
-    return 60.0 * len(records) / total
-
-
 # ---------------------------------------------------------------------------------------------------------------
 
 
@@ -192,7 +207,7 @@ def main() -> int:
 
     ensure_gl()
     if args.probe:
-        fn = {"micro": _probe_micro, "naive": _probe_naive, "memory": _probe_memory}[args.probe]
+        fn = {"micro": _probe_micro, "naive": _probe_naive, "memory": _probe_memory, "floor": _probe_floor}[args.probe]
         print(json.dumps(fn(*rest[:1], *map(int, rest[1:2])) if rest else fn()))
         return 0
     skip = set(filter(None, args.skip.split(",")))
@@ -228,8 +243,15 @@ def main() -> int:
             split = _harness(_config(name, opts, episodes, cores, args.max_steps), env={"LP_NUM_THREADS": str(cores)})
             print(f"(3') {cores} workers with LP_NUM_THREADS={cores}: {split['per_min']:.2f} episodes/min "
                   f"(window {_fmt(split['window_per_min'])})", flush=True)
-        floor = _floor(one["records"], micro, cameras)
-        print(f"(4) floor: {floor:.2f} episodes/min", flush=True)
+        eps = _run_probe("floor", json.dumps(_config(name, opts, episodes, 1, args.max_steps)), str(episodes))
+        eps = eps["episodes"]
+        floor_s = sum(e["step_s"] + e["backbone_s"] for e in eps)
+        floor = 60.0 * len(eps) / floor_s
+        overhead = sum(e["wall_s"] for e in eps) / floor_s
+        print(f"(4) floor: {floor:.2f} episodes/min (same episodes in one process: physics+controller "
+              f"{sum(e['step_s'] - e['render_s'] for e in eps) / len(eps):.1f} s, renders "
+              f"{sum(e['render_s'] for e in eps) / len(eps):.1f} s, backbone {sum(e['backbone_s'] for e in eps) / len(eps):.2f} s "
+              f"per episode; the harness's episode wall time is {overhead:.3f}x that)", flush=True)
         same = None
         if naive:
             by_init = {r.init_index: r.wall_s for r in one["records"]}
@@ -240,7 +262,7 @@ def main() -> int:
                     print(f"    naive episode {e['init']} error: {e['error']}", flush=True)
         rows.append({"label": label, "naive": 60 * len(naive) / sum(e["wall_s"] for e in naive) if naive else None,
                      "one": one["per_min"], "many": many["per_min"], "split": split and split["per_min"],
-                     "floor": floor, "same_init_ratio": same,
+                     "floor": floor, "overhead": overhead, "same_init_ratio": same,
                      "successes": sum(r.success for r in one["records"]), "episodes": len(one["records"])})
     memory = None
     if "memory" not in skip:
@@ -257,12 +279,12 @@ def _fmt(x: float | None, digits: int = 2) -> str:
 
 def _print_table(rows: list[dict[str, Any]], memory: dict[str, Any] | None, cores: int) -> None:
     print("\n| backbone | (1) naive | (2) 1 worker | (3) " f"{cores} workers | (4) floor | (2)/(1) | (2)/(1) same inits "
-          "| (4)/(2) | (3)/(2) | (3') LP=cores |")
+          "| (2) time / (4) time | (3)/(2) | (3') LP=cores |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['label']} | {_fmt(r['naive'])} | {_fmt(r['one'])} | {_fmt(r['many'])} | {_fmt(r['floor'])} | "
               f"{_fmt(r['naive'] and r['one'] / r['naive'], 1)}x | {_fmt(r['same_init_ratio'], 1)}x | "
-              f"{_fmt(r['floor'] / r['one'])}x | {_fmt(r['many'] / r['one'])}x | {_fmt(r['split'])} |")
+              f"{_fmt(r['overhead'], 3)}x | {_fmt(r['many'] / r['one'])}x | {_fmt(r['split'])} |")
     print("(episodes/minute; LIBERO-Spatial task 0; successes in row 2: "
           + ", ".join(f"{r['label'].split(' ')[0]} {r['successes']}/{r['episodes']}" for r in rows) + ")")
     if memory:

@@ -23,6 +23,7 @@ Nothing is silent: if robosuite samples a camera a different number of times tha
 from __future__ import annotations
 
 import copy
+import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -91,6 +92,7 @@ class OnDemandCameras:
         self.dt = raw_env.model_timestep
         self.state = {cam: BLANK for cam in self.cameras}
         self.renders = 0  # real renders done (for benchmarks and tests)
+        self.render_s = 0.0  # time spent in them
         self._no_delay = NO_DELAY
         self._originals: dict[str, Callable] = {}
         self._pending: dict[str, Any] = {}
@@ -149,7 +151,11 @@ class OnDemandCameras:
             self.state[cam] = RENDERED
             self._pending.pop(cam, None)
             self.renders += 1
-            return original(obs_cache)
+            started = time.perf_counter()
+            try:
+                return original(obs_cache)
+            finally:
+                self.render_s += time.perf_counter() - started
         if action == "snapshot":
             self.state[cam] = PENDING
             self._pending[cam] = copy.copy(self.raw.sim.data._data)
@@ -216,10 +222,12 @@ class OnDemandCameras:
         observable = self.raw._observables[self.names[cam]]
         live = ctx.data
         ctx.data = SimpleNamespace(_data=data)  # robosuite's render context reads `self.data._data`
+        started = time.perf_counter()
         try:
             raw = self._originals[cam]({})
         finally:
             ctx.data = live
+            self.render_s += time.perf_counter() - started
         self.renders += 1
         return np.array(observable._filter(observable._corrupter(raw)))
 

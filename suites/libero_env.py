@@ -15,6 +15,7 @@ both cameras at every sample; `reset_mode="hard"` uses robosuite's own reset. Bo
 from __future__ import annotations
 
 import os
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -83,6 +84,7 @@ class LiberoTaskEnv:
         self.hard_resets = 0  # official resets done (reset_mode="hard", or a fallback from the fast one)
         self.fast_resets = 0
         self.last_fallback = ""
+        self.step_s = 0.0  # time in step() (renders included: see `cameras.render_s`), for the benchmark's floor
         self.camera_size = camera_size
         self.cameras = OnDemandCameras(self._env.env, CAMERAS, camera_size)
         self.cameras.install()
@@ -147,10 +149,12 @@ class LiberoTaskEnv:
 
     # -- TaskEnv -------------------------------------------------------------------------------------------------
     def step(self, action: np.ndarray, frames: tuple[str, ...] = ()) -> bool:
+        started = time.perf_counter()
         self.cameras.begin_step(frames)
         obs, _reward, done, _info = self._env.step(np.asarray(action, dtype=np.float64).tolist())
         self.cameras.end_step(obs, frames)
         self._obs = obs
+        self.step_s += time.perf_counter() - started
         return bool(done)
 
     def observation(self, step: int, cameras: tuple[str, ...], privileged: bool) -> Observation:
