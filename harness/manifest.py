@@ -69,6 +69,8 @@ def host_info() -> dict[str, Any]:
         "mujoco_gl": os.environ.get("MUJOCO_GL"),
         "pyopengl_platform": os.environ.get("PYOPENGL_PLATFORM"),
         "lp_num_threads": os.environ.get("LP_NUM_THREADS"),
+        # "hard" forces robosuite's own reset (audits); unset: the bit-identical fast reset
+        "reset_mode": os.environ.get("RCRM_HARNESS_RESET") or "fast",
     }
 
 

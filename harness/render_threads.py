@@ -20,8 +20,15 @@ def render_threads(workers: int, cores: int | None = None) -> int:
     return max(1, cores // max(workers, 1))
 
 
+# Torch (LeRobot, OFT backbones) and BLAS read these once, at import: same share of the cores, same reason.
+COMPUTE_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def configure_render_threads(workers: int, cores: int | None = None) -> str:
-    """Export `LP_NUM_THREADS` for this process (unless already set) and return the value in force."""
-    if VARIABLE not in os.environ:
-        os.environ[VARIABLE] = str(render_threads(workers, cores))
+    """Export `LP_NUM_THREADS` (and the compute thread counts) for this process, unless already set, and return
+    the render thread count in force."""
+    share = str(render_threads(workers, cores))
+    for name in (VARIABLE, *COMPUTE_VARIABLES):
+        if name not in os.environ:
+            os.environ[name] = share
     return os.environ[VARIABLE]

@@ -88,11 +88,11 @@ def final_records(records: Iterable[EpisodeRecord]) -> list[EpisodeRecord]:
 # Worker process
 
 
-def _worker_main(config: RunConfig, run_id: str, run_dir: str, conn: Connection) -> None:
+def _worker_main(config: RunConfig, run_id: str, run_dir: str, conn: Connection, workers: int = 1) -> None:
     # The parent handles Ctrl-C; a worker ends when told or when its pipe closes.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # Before any GL context exists: Mesa reads its render thread count once (see harness.render_threads).
-    configure_render_threads(min(max(config.workers, 1), os.cpu_count() or 1))
+    configure_render_threads(min(max(workers, 1), os.cpu_count() or 1))
     try:
         runner = EpisodeRunner(config, run_id, run_dir)
     except BaseException as exc:  # noqa: BLE001
@@ -142,11 +142,12 @@ class LocalExecutor:
         self.ctx = mp.get_context("spawn")
         self.backbone_description: dict[str, Any] | None = None
         self.env_constructions = 0
+        self.pool_size = 1
 
     def _spawn(self) -> _Worker:
         parent, child = self.ctx.Pipe()
         proc = self.ctx.Process(
-            target=_worker_main, args=(self.config, self.run_id, self.run_dir, child), daemon=True
+            target=_worker_main, args=(self.config, self.run_id, self.run_dir, child, self.pool_size), daemon=True
         )
         proc.start()
         child.close()
@@ -157,6 +158,7 @@ class LocalExecutor:
         max_attempts = 1 + max(cfg.retries, 0)
         units = deque(deque(u) for u in work_units(todo, max(cfg.workers, 1)))
         n_workers = min(max(cfg.workers, 1), max(len(units), 1))
+        self.pool_size = n_workers  # the workers really started share the cores (render and torch threads)
         workers = [self._spawn() for _ in range(n_workers)]
         retry: deque[EpisodeSpec] = deque()
 
