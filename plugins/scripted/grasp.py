@@ -42,6 +42,7 @@ class Grasp:
     finger_axis: float  # angle of the finger axis in the xy plane
     room: float  # clearance of the hand at this grasp (metres; negative = it touches something)
     width: float = OPEN_WIDTH  # finger opening to approach with
+    shallow: bool = False  # a rim pinched near its edge: holds, but carry it gently
 
 
 def horizontal_widths(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -140,7 +141,7 @@ def _rim_grasp(
             far_then = float(np.linalg.norm(reach[0] + (xy - centre) - base)) - COMFORT_REACH
             score -= 0.5 * (max(far_now, 0.0) + max(far_then, 0.0))
         if best is None or score > best[0]:
-            best = (score, Grasp(pos, yaw, "rim", float(theta), room))
+            best = (score, Grasp(pos, yaw, "rim", float(theta), room, shallow=k > 0))
     assert best is not None
     return best[1]
 

@@ -206,7 +206,10 @@ class PickPlace:
                 self._set("lower")
             else:
                 goal = np.array([place_xy[0], place_xy[1], max(carry_z, eef[2] if xy_err > 0.05 else carry_z)])
-                return Target(goal, yaw, GRIPPER_CLOSE, accel=HELD_ACCEL), Status("carry", f"xy_err={xy_err:.3f}")
+                gentle = self.grasp is not None and self.grasp.shallow
+                target = Target(goal, yaw, GRIPPER_CLOSE, vmax=0.01 if gentle else 0.0125,
+                                accel=0.002 if gentle else HELD_ACCEL)
+                return target, Status("carry", f"xy_err={xy_err:.3f}")
 
         if self.phase == "lower":
             dz = eef[2] - release_z
