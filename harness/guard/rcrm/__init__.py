@@ -6,6 +6,7 @@
 - `centering.py`: contextual centering (running mean before the update, per context key);
 - `calibration.py`: clean-episode calibration, conformal p-values, risk;
 - `repair.py`: repair candidates (project, plan, vote) and the cost budget;
+- `audit.py`: candidate evaluations and the JSON-safe pieces of decision records;
 - `guard.py`: the guard class;
 - `params.py`: the options and the variants.
 """

@@ -16,7 +16,6 @@ runs.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -26,7 +25,8 @@ from harness.guard.base import Guard, Requery
 from harness.guard.rcrm.calibration import Fitted, fit, read, risk_of_p
 from harness.guard.rcrm.centering import ContextCenter, context_key
 from harness.guard.rcrm.channels import RewardCenter
-from harness.guard.rcrm.features import RULES, ChunkFeatures, History, Workspace, compute, phase_of
+from harness.guard.rcrm.audit import Candidate, Eval, brief, changed_rows, num, vec, vec_rows
+from harness.guard.rcrm.features import RULES, History, Workspace, compute, phase_of
 from harness.guard.rcrm.mlp import load_model
 from harness.guard.rcrm.params import RcrmParams, switches
 from harness.guard.rcrm.repair import Budget, plan_fallback, project, vote
@@ -34,69 +34,6 @@ from harness.guard.rcrm.repair import Budget, plan_fallback, project, vote
 TRACE_LIMIT = 64
 STEP_LIMIT = 400
 EPS = 1e-12
-
-
-def _num(x: float, nd: int = 5) -> float | None:
-    x = float(x)
-    return round(x, nd) + 0.0 if np.isfinite(x) else None  # + 0.0: no "-0.0" in the records
-
-
-def _vec(a: np.ndarray, nd: int = 4) -> list[float | None]:
-    return [_num(v, nd) for v in np.asarray(a, dtype=np.float64).reshape(-1)]
-
-
-@dataclass
-class Eval:
-    """One candidate chunk as the reward center sees it."""
-
-    chunk: np.ndarray
-    feats: ChunkFeatures
-    raw: np.ndarray
-    channels: dict[str, np.ndarray]
-    key: str
-    mean_before: float
-    count: int
-    centered: np.ndarray
-    p: float
-    risk: float
-    rule_hits: np.ndarray  # (k, len(RULES)) bool
-    suspicious: np.ndarray  # (k,) bool
-    flagged: bool
-
-    @property
-    def worst(self) -> int:
-        return int(np.argmin(self.centered))
-
-    def summary(self) -> dict[str, Any]:
-        i = self.worst
-        rules = {name: np.flatnonzero(self.rule_hits[:, j]).tolist() for j, name in enumerate(RULES)
-                 if self.rule_hits[:, j].any()}
-        return {
-            "p": _num(self.p, 6),
-            "risk": _num(self.risk, 4),
-            "flagged": bool(self.flagged),
-            "rules": rules,
-            "suspicious": np.flatnonzero(self.suspicious).tolist(),
-            "worst": {
-                "i": i,
-                "key": self.key,
-                "raw": _num(self.raw[i]),
-                "channels": {k: _num(v[i]) for k, v in self.channels.items()},
-                "mean_before": _num(self.mean_before),
-                "count": self.count,
-                "centered": _num(self.centered[i]),
-            },
-        }
-
-
-@dataclass
-class Candidate:
-    name: str
-    ev: Eval
-    queries: int
-
-    def order(self) -> tuple[float, int, float]:
-        return (round(self.ev.risk, 9), self.queries, 0.0)
 
 
 class RcrmGuard(Guard):
@@ -269,8 +206,8 @@ class RcrmGuard(Guard):
             self.trace_dropped += 1
             return
         i = ev.worst
-        self.trace.append({"step": step, "key": ev.key, "raw": _num(ev.raw[i]), "mean_before": _num(ev.mean_before),
-                           "count": ev.count, "centered": _num(ev.centered[i]), "p": _num(ev.p, 6), "action": action})
+        self.trace.append({"step": step, "key": ev.key, "raw": num(ev.raw[i]), "mean_before": num(ev.mean_before),
+                           "count": ev.count, "centered": num(ev.centered[i]), "p": num(ev.p, 6), "action": action})
 
     def _review(self, chunk: np.ndarray, obs: Observation, requery: Requery) -> np.ndarray:
         p, sw = self.params, self.sw
@@ -287,7 +224,7 @@ class RcrmGuard(Guard):
         ev = self._evaluate(chunk, obs.proprio, key)
         self._raw = ev.raw
         if not sw.repair:  # record: score, remember the clean inputs, change nothing
-            self.rec_chunks.append({"step": step, "proprio": _vec(obs.proprio, 6), "actions": _vec_rows(chunk),
+            self.rec_chunks.append({"step": step, "proprio": vec(obs.proprio, 6), "actions": vec_rows(chunk),
                                     "executed": 0})
             self.flagged += int(ev.flagged)
             self._trace(step, ev, "record")
@@ -336,7 +273,7 @@ class RcrmGuard(Guard):
         chosen = self._choose(ev, cands)
         accepted = chosen is not None
         out = chosen.ev.chunk if chosen is not None else chunk
-        changed = _changed_rows(chunk, out)
+        changed = changed_rows(chunk, out)
         if accepted and not changed:
             accepted, chosen = False, None
             out = chunk
@@ -357,11 +294,11 @@ class RcrmGuard(Guard):
             "step": step,
             "kind": "chunk",
             "received": ev.summary(),
-            "candidates": [{"name": c.name, "queries": c.queries, **_brief(c.ev)} for c in cands],
+            "candidates": [{"name": c.name, "queries": c.queries, **brief(c.ev)} for c in cands],
             "chosen": chosen.name if chosen is not None else "received",
             "accepted": accepted,
             "why": why,
-            "changed": [{"i": i, "before": _vec(chunk[i]), "after": _vec(out[i])} for i in changed],
+            "changed": [{"i": i, "before": vec(chunk[i]), "after": vec(out[i])} for i in changed],
             "extra_queries": queries,
         })
         return out
@@ -407,11 +344,11 @@ class RcrmGuard(Guard):
             "step": step,
             "kind": "action",
             "rules": [name for j, name in enumerate(RULES) if hits[j]],
-            "violation": {name: _num(f.rule[0, j]) for j, name in enumerate(RULES) if hits[j]},
+            "violation": {name: num(f.rule[0, j]) for j, name in enumerate(RULES) if hits[j]},
             "chosen": "project",
             "accepted": True,
             "why": "a rule fails against the state at execution: " + ", ".join(n for j, n in enumerate(RULES) if hits[j]),
-            "changed": [{"i": 0, "before": _vec(action), "after": _vec(fixed)}],
+            "changed": [{"i": 0, "before": vec(action), "after": vec(fixed)}],
             "extra_queries": 0,
         })
         return fixed
@@ -425,12 +362,12 @@ class RcrmGuard(Guard):
             a[i, :6] = np.where(np.isfinite(a[i, :6]), np.clip(a[i, :6], -1.0, 1.0), 0.0)
             a[i, 6] = prev if (not np.isfinite(g) or g == 0) else (1.0 if g > 0 else -1.0)
             prev = a[i, 6]
-        changed = _changed_rows(chunk, a)
+        changed = changed_rows(chunk, a)
         if not changed:
             return chunk
         self._intervened(step, "clip", len(changed))
         self._log({"step": step, "kind": "chunk", "chosen": "clip", "accepted": True, "why": "clip-only projection",
-                   "changed": [{"i": i, "before": _vec(chunk[i]), "after": _vec(a[i])} for i in changed],
+                   "changed": [{"i": i, "before": vec(chunk[i]), "after": vec(a[i])} for i in changed],
                    "extra_queries": 0})
         return a
 
@@ -443,30 +380,11 @@ class RcrmGuard(Guard):
         samples = [np.asarray(chunk, dtype=np.float64)] + [np.asarray(requery(), dtype=np.float64) for _ in range(n)]
         self.budget.spend(step, n)
         out = vote(samples)
-        changed = _changed_rows(chunk, out)
+        changed = changed_rows(chunk, out)
         if not changed:
             return chunk
         self._intervened(step, "vote", len(changed))
         self._log({"step": step, "kind": "chunk", "chosen": f"vote{len(samples)}", "accepted": True,
                    "why": "requery-only: vote over every query", "extra_queries": n,
-                   "changed": [{"i": i, "before": _vec(chunk[i]), "after": _vec(out[i])} for i in changed]})
+                   "changed": [{"i": i, "before": vec(chunk[i]), "after": vec(out[i])} for i in changed]})
         return out
-
-
-def _vec_rows(chunk: np.ndarray) -> list[list[float | None]]:
-    return [_vec(row, 6) for row in np.asarray(chunk, dtype=np.float64)]
-
-
-def _changed_rows(before: np.ndarray, after: np.ndarray) -> list[int]:
-    b = np.asarray(before, dtype=np.float64)
-    a = np.asarray(after, dtype=np.float64)
-    if a.shape != b.shape:
-        return list(range(len(a)))
-    same = (a == b) | (np.isnan(a) & np.isnan(b))
-    return np.flatnonzero(~same.all(axis=1)).tolist()
-
-
-def _brief(ev: Eval) -> dict[str, Any]:
-    s = ev.summary()
-    return {"p": s["p"], "risk": s["risk"], "flagged": s["flagged"], "rules": s["rules"],
-            "centered": s["worst"]["centered"], "channels": s["worst"]["channels"]}
