@@ -24,7 +24,7 @@ from harness.guard.base import GuardLayer
 from harness.policy import BackboneLayer, Layer
 from harness.records import EpisodeRecord
 from harness.registry import build_registry
-from harness.stress_layers import LAYER_FOR_CHANNEL
+from harness.stress_layers import build_stack
 from harness.video import EpisodeVideo, video_path
 from stress.base import SimStressor, Stressor
 
@@ -98,18 +98,11 @@ class EpisodeRunner:
         return out
 
     def _stack(self, arm: str, stressors: list[Stressor]) -> tuple[Layer, list[SimStressor]]:
-        layer: Layer = BackboneLayer(self.backbone, keep_proposals=self.config.save_trajectories)
-        by_channel: dict[str, list[Stressor]] = {}
-        for s in stressors:
-            by_channel.setdefault(s.channel, []).append(s)
-        for channel in ("instruction", "observation", "action"):
-            if by_channel.get(channel):
-                layer = LAYER_FOR_CHANNEL[channel](layer, by_channel[channel])
-        if arm == "guarded":
-            assert self.guard is not None
-            layer = GuardLayer(layer, self.guard)
-        sims = [s for s in by_channel.get("sim", []) if isinstance(s, SimStressor)]
-        return layer, sims
+        backbone_layer = BackboneLayer(self.backbone, keep_proposals=self.config.save_trajectories)
+        guard = self.guard if arm == "guarded" else None
+        assert arm != "guarded" or guard is not None
+        layer, sims = build_stack(backbone_layer, stressors, guard)
+        return layer, [s for s in sims if isinstance(s, SimStressor)]
 
     # -- episodes --------------------------------------------------------------------------------------------------
     def run(self, spec: EpisodeSpec) -> EpisodeRecord:

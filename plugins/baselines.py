@@ -32,7 +32,7 @@ class RandomParams:
 class RandomActions(Backbone):
     name = "random"
     version = "1.0"
-    summary = "uniform random actions, seeded by (run seed, task, init state, query); must fail"
+    summary = "uniform random actions, seeded by (run seed, task, init state, step); must fail"
     Params = RandomParams
 
     def spec(self) -> BackboneSpec:
@@ -40,12 +40,11 @@ class RandomActions(Backbone):
 
     def reset(self, instruction: str, context: EpisodeContext) -> None:
         self._context = context
-        self._queries = 0
 
     def act(self, obs: Observation) -> np.ndarray:
+        # Keyed by the step, not by a query count: extra queries in one arm must not shift the other draws.
         ctx = self._context
-        rng = keyed_generator(ctx.seed, ctx.suite, ctx.task_id, ctx.init_index, "random-backbone", self._queries)
-        self._queries += 1
+        rng = keyed_generator(ctx.seed, ctx.suite, ctx.task_id, ctx.init_index, "random-backbone", obs.step)
         k = self.params.chunk_size
         chunk = rng.uniform(-self.params.scale, self.params.scale, size=(k, 7))
         chunk[:, 6] = np.where(rng.random(k) < 0.5, -1.0, 1.0)

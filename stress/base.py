@@ -85,6 +85,8 @@ class Stressor(abc.ABC):
         self.query = Query(step=0)
         self._events: Counter[str] = Counter()
         self._event_steps: dict[str, list[int]] = {}
+        # False while the harness replays a draw for another view of the same reading (not a new event).
+        self.counting = True
 
     # --- plumbing owned by the base -------------------------------------------------------------------------
     def begin_episode(self, context: EpisodeContext) -> None:
@@ -106,6 +108,8 @@ class Stressor(abc.ABC):
 
     def note(self, event: str, step: int | None = None) -> None:
         """Count one thing this stressor did (and at which step), for the record."""
+        if not self.counting:
+            return
         self._events[event] += 1
         if step is not None:
             steps = self._event_steps.setdefault(event, [])

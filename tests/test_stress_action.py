@@ -7,10 +7,10 @@ import pytest
 
 from harness.backbone import DUMMY_ACTION, Backbone, BackboneSpec, EpisodeContext, Observation
 from harness.episode import run_episode
-from harness.guard.base import Guard, GuardLayer
+from harness.guard.base import Guard
 from harness.params import NoParams, parse_params
 from harness.policy import BackboneLayer, Query
-from harness.stress_layers import ActionStressLayer, ObservationStressLayer
+from harness.stress_layers import build_stack
 from stress.action import ActionBurst, ActionDrop, ActionNoise, GripperFlip
 from stress.action_preset import ActionPreset
 from stress.action_systematic import ActionBias, ActionDelay, ActionScale
@@ -241,15 +241,8 @@ def env(spatial_suite):
 
 def _episode(suite, env, arm: str, guard_every: int, stressors, max_steps: int = 48, keep=False):
     backbone = Wave(NoParams())
-    layer = BackboneLayer(backbone, keep_proposals=keep)
-    obs_stress = [s for s in stressors if s.channel == "observation"]
-    act_stress = [s for s in stressors if s.channel == "action"]
-    if obs_stress:
-        layer = ObservationStressLayer(layer, obs_stress)
-    if act_stress:
-        layer = ActionStressLayer(layer, act_stress)
     guard = RequeryGuard(guard_every)
-    layer = GuardLayer(layer, guard)
+    layer, _ = build_stack(BackboneLayer(backbone, keep_proposals=keep), stressors, guard)
     ctx = EpisodeContext(suite.name, 0, suite.task(0).name, 2, 0, arm, max_steps)
     out = run_episode(env, layer, ctx, suite.init_states(0)[2], "task", backbone.spec())
     assert out.error is None, out.error
@@ -272,8 +265,9 @@ def test_paired_arms_share_every_realisation_in_a_real_episode(spatial_suite, en
         np.testing.assert_array_equal(chunk, g2.seen[key])
     # ... so the guard that keeps the original chunks executes exactly what the unguarded arm executed
     assert guarded.actions_digest == plain.actions_digest
-    assert guarded.backbone_queries == plain.backbone_queries + 2 * len([k for k in g2.seen if k[1] == 1])
-    # and its re-queries were fresh draws of the channel (observation and action)
+    # a re-query reads the step's (corrupted) sensor reading again, so this deterministic backbone is not called
+    # again; what is fresh is the action channel's draw
+    assert guarded.backbone_queries == plain.backbone_queries
     fresh = [k for k in g2.seen if k[1] > 0]
     assert fresh and all(not np.array_equal(g2.seen[k], g2.seen[(k[0], 0)]) for k in fresh)
     report = {r["name"]: r for r in guarded.stress}
