@@ -22,7 +22,10 @@ def test_pinned_distribution_needs_no_config(tmp_path, monkeypatch):
 
 
 def test_a_prompting_distribution_gets_a_config_in_a_managed_folder(tmp_path, monkeypatch):
-    monkeypatch.delenv("LIBERO_CONFIG_PATH", raising=False)
+    # setenv first so that monkeypatch restores the variable's absence: the config written here points LIBERO
+    # at an empty checkout, and leaking it would break every later test that builds an env.
+    monkeypatch.setenv("LIBERO_CONFIG_PATH", "")
+    monkeypatch.delenv("LIBERO_CONFIG_PATH")
     root = tmp_path / "checkout" / "libero" / "libero"
     (root / "bddl_files").mkdir(parents=True)
     written = ensure_libero_config(root=root, managed_dir=tmp_path / "managed")
