@@ -2,7 +2,7 @@
 
 llvmpipe splits every render over `LP_NUM_THREADS` threads (default: every core). With several worker processes on
 one machine those threads fight each other and the physics; measured here (2 cores, 256x256 LIBERO renders, see
-`docs/readme/throughput.md`), one process per core with one render thread each is the best split. Mesa reads the
+`docs/throughput.md`), one process per core with one render thread each is the best split. Mesa reads the
 variable when the GL driver starts, so a worker must set it before its first env is built; a value the user
 exported is left alone.
 """

@@ -3,7 +3,7 @@
 Each function names the official step it reproduces (moojink/openvla-oft: `experiments/robot/openvla_utils.py`,
 `experiments/robot/libero/run_libero_eval.py`, `experiments/robot/robot_utils.py`). OFT ran its image steps in
 TensorFlow; how far ours are from TensorFlow's, in pixel levels, is measured by `tests/test_backbone_oft.py` against
-stored TensorFlow outputs and written down in `docs/readme/backbones.md`.
+stored TensorFlow outputs and written down in `docs/backbones.md`.
 
 The chain for one camera frame (already rotated 180 degrees by the harness, as `get_libero_image` does):
 

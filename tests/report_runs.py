@@ -124,7 +124,7 @@ CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-back
 
 def chromium(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
     """Run headless Chromium with a throwaway profile."""
-    assert CHROMIUM is not None
+    assert CHROMIUM is not None, "Chromium is missing: ./setup.sh --all installs it (Debian package `chromium`)"
     with tempfile.TemporaryDirectory(prefix="rcrm-chromium-") as profile:
         return subprocess.run([CHROMIUM, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", *args],
                               capture_output=True, text=True, timeout=timeout)

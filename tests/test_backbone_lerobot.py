@@ -9,9 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("torch", reason="needs the lerobot extra: pip install 'rcrm-harness[lerobot]'")
-pytest.importorskip("lerobot", reason="needs the lerobot extra")
-
+# No skip when the lerobot extra is missing: the README's test command installs every extra (`./setup.sh --all`).
+import lerobot  # noqa: E402,F401
 import torch  # noqa: E402
 
 from harness.backbone import EpisodeContext  # noqa: E402

@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("torch", reason="needs the oft extra: pip install 'rcrm-harness[oft]'")
-pytest.importorskip("transformers", reason="needs the oft extra")
-pytest.importorskip("simplejpeg", reason="needs the oft extra")
-
+# No skip when the oft extra is missing: the README's test command installs every extra, so an ImportError here
+# means the environment is incomplete (`./setup.sh --all`).
+import simplejpeg  # noqa: E402,F401
 import torch  # noqa: E402
+import transformers  # noqa: E402,F401
 
 from harness.backbone import EpisodeContext  # noqa: E402
 from harness.errors import UsageError  # noqa: E402

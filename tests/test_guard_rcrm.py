@@ -17,7 +17,7 @@ from harness.guard.rcrm.calibration import KIND, SCHEMA_VERSION, Reference, fit,
 from harness.guard.rcrm.centering import ContextCenter, context_key
 from harness.guard.rcrm.channels import RewardCenter, neural_inputs
 from harness.guard.rcrm.features import RULES, History, Workspace, compute
-from harness.guard.rcrm.mlp import NumpyMLP, fit_mlp, load_model
+from harness.guard.rcrm.mlp import fit_mlp, load_model
 from harness.guard.rcrm.params import RcrmParams
 from harness.guard.rcrm.repair import Budget, vote
 from harness.params import parse_params
@@ -436,7 +436,6 @@ def test_calibration_replays_under_each_variant(calibration_file):
     # Centering moves the reference towards 0: the clean median is closer to 0 than with raw totals.
     assert abs(full.chunk_ref.quantile(0.5)) <= abs(nocenter.chunk_ref.quantile(0.5)) + 1e-9
     for ep in data["episodes"]:
-        hist = History()
         for ch in ep["chunks"]:
             t = np.asarray(ch["proprio"][:3]) + np.asarray(ch["actions"])[: ch["executed"], :3] * 0.05
             assert (full.workspace.excess(t) == 0).all()

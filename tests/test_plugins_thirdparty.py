@@ -14,7 +14,7 @@ import pytest
 
 from tests.conftest import BUILTIN_PLUGINS, REPO, run_cli
 
-README = REPO / "docs" / "readme" / "stressor-plugin.md"
+README = REPO / "README.md"
 
 BROKEN_PYPROJECT = textwrap.dedent(
     """

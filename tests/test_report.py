@@ -19,7 +19,6 @@ from harness.runner import final_records
 from harness.summary import summarize
 from tests.conftest import run_cli
 from tests.report_runs import (
-    CHROMIUM,
     chromium,
     episode,
     independent_summary,
@@ -291,7 +290,6 @@ def test_combined_report_for_several_runs(tmp_path, sweep_run):
     assert not (other / "report.html").exists()  # --out writes one report, not one per run
 
 
-@pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (Debian package `chromium`)")
 def test_report_screenshot_in_headless_chromium(sweep_report, tmp_path):
     shot = tmp_path / "shot.png"
     proc = chromium("--window-size=1280,2400", f"--screenshot={shot}", sweep_report.as_uri())

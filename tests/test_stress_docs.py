@@ -51,7 +51,7 @@ def test_docstring_severity_table_matches_the_code(cls):
 
 
 def test_stressors_readme_lists_every_builtin():
-    text = (REPO / "docs" / "readme" / "stressors.md").read_text()
+    text = (REPO / "docs" / "stressors.md").read_text()
     for cls in BUILTIN_STRESSORS:
         assert f"#### `{cls.name}`" in text, cls.name
-        assert inspect.getdoc(cls) in text, f"{cls.name}: docs/readme/stressors.md is out of date"
+        assert inspect.getdoc(cls) in text, f"{cls.name}: docs/stressors.md is out of date"

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from harness.video import EpisodeVideo, VideoWriter, annotate, video_name
-from tests.report_runs import CHROMIUM, REAL_RUN_STEPS, chromium, real_run
+from tests.report_runs import REAL_RUN_STEPS, chromium, real_run
 
 
 def decode(path) -> list[np.ndarray]:
@@ -75,7 +75,6 @@ def test_real_video_run():
     assert not list((run / "videos").glob(".*"))  # no temporary files left
 
 
-@pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (Debian package `chromium`)")
 def test_browser_plays_the_video(tmp_path):
     run = real_run()
     src = (run / "videos" / "none_t0_i0_guarded.mp4").as_uri()

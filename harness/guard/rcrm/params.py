@@ -25,7 +25,7 @@ CONTEXT_PARTS = ("task", "phase", "bucket")
 
 @dataclass(frozen=True)
 class RcrmParams:
-    variant: str = param("full", choices=VARIANTS, help="ablation / baseline (see docs/readme/guard.md)")
+    variant: str = param("full", choices=VARIANTS, help="ablation / baseline (see docs/guard.md)")
     alpha: float = param(1.0, lo=0.0, hi=100.0, help="weight of the rule channel")
     beta: float = param(1.0, lo=0.0, hi=100.0, help="weight of the heuristic channel")
     gamma: float = param(1.0, lo=0.0, hi=100.0, help="weight of the neural channel (when a model is given)")
