@@ -46,7 +46,7 @@ def test_a_corrupted_gripper_command_is_repaired_and_the_record_says_why(tmp_pat
     assert all(c["before"][6] == 1.0 and c["after"][6] == -1.0 for c in d["changed"])
     assert "project" in d["why"] and "risk 1.000 -> 0.000" in d["why"]
     w = d["received"]["worst"]
-    assert w["key"] == "t0|open|b0" and w["centered"] == w["raw"] - w["mean_before"]
+    assert w["key"] == "t0|open|*" and w["centered"] == w["raw"] - w["mean_before"]
 
 
 @pytest.fixture(scope="module")
