@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import importlib.metadata as md
 import importlib.util
+import logging
 import os
 from pathlib import Path
 
@@ -47,8 +48,21 @@ def config_for(root: Path) -> dict[str, str]:
     }
 
 
+def _not_macro_advice(record: logging.LogRecord) -> bool:
+    return "private macro file" not in record.getMessage() and "setup_macros.py" not in record.getMessage()
+
+
+def quiet_robosuite_import() -> None:
+    """Drop robosuite's import-time advice to write a private macro file: the defaults are what the official
+    protocol runs, and two warning lines above every progress bar look like a problem."""
+    logger = logging.getLogger("robosuite_logs")
+    if _not_macro_advice not in logger.filters:
+        logger.addFilter(_not_macro_advice)
+
+
 def ensure_libero_config(root: Path | None = None, managed_dir: Path = MANAGED_DIR) -> Path | None:
     """Write a config.yaml for prompting LIBERO distributions; returns the file written (None when none needed)."""
+    quiet_robosuite_import()
     if root is None and any(_installed(d) for d in SELF_RESOLVING):
         return None
     if os.environ.get("LIBERO_CONFIG_PATH") and (Path(os.environ["LIBERO_CONFIG_PATH"]) / "config.yaml").exists():

@@ -1,0 +1,115 @@
+"""Tables (markdown) and the robustness figure of a guard campaign (scripts/guard_campaign.sh), from each run's
+summary.json (the statistics) and records.jsonl (guard counts per reviewed chunk).
+
+    python scripts/guard_tables.py results/final [--figure docs/guard-robustness.png]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+SEVERITY_RUNS = {0: "clean", 1: "action-s1", 2: "action-s2", 3: "action-s3", 4: "action-s4", 5: "action-s5"}
+ABLATIONS = ("no-rule", "no-heuristic", "no-center", "requery-only", "clip-only")
+OTHER = ("obs-noise", "proprio-noise", "lang-paraphrase")
+
+
+def load(run: Path) -> tuple[dict[str, Any], list[dict[str, Any]]] | None:
+    if not (run / "summary.json").exists():
+        return None
+    summary = json.loads((run / "summary.json").read_text())
+    records = [json.loads(line) for line in (run / "records.jsonl").read_text().splitlines() if line.strip()]
+    return summary, records
+
+
+def condition(summary: dict[str, Any]) -> dict[str, Any]:
+    (c,) = summary["conditions"].values()
+    return c
+
+
+def rate(arm: dict[str, Any]) -> str:
+    lo, hi = arm["wilson"]
+    return f"{arm['successes']}/{arm['episodes']} [{100 * lo:.0f}, {100 * hi:.0f}]"
+
+
+def guard_counts(records: list[dict[str, Any]]) -> dict[str, float]:
+    reports = [r["guard_report"] for r in records if r["arm"] == "guarded" and r.get("guard_report")]
+    n = max(1, len(reports))
+    total = {k: sum(rep.get(k, 0) for rep in reports)
+             for k in ("reviewed", "flagged", "interventions", "extra_queries", "added_latency_s")}
+    total["episodes_with_intervention"] = sum(1 for rep in reports if rep.get("interventions", 0) > 0)
+    total["episodes"] = len(reports)
+    total["extra_per_episode"] = total["extra_queries"] / n
+    total["latency_per_episode"] = total["added_latency_s"] / n
+    return total
+
+
+def paired_row(label: str, summary: dict[str, Any], records: list[dict[str, Any]]) -> str:
+    c = condition(summary)
+    p = c["paired"]
+    b, m = p["bootstrap"], p["mcnemar"]
+    g = guard_counts(records)
+    wall = c["arms"]["guarded"]["wall_s_mean"] - c["arms"]["unguarded"]["wall_s_mean"]
+    return (f"| {label} | {rate(c['arms']['unguarded'])} | {rate(c['arms']['guarded'])} | "
+            f"{100 * p['difference']:+.0f} [{100 * b['bca'][0]:+.0f}, {100 * b['bca'][1]:+.0f}] | "
+            f"{m['guarded_only']} / {m['unguarded_only']} | {m['p_two_sided']:.2g} | "
+            f"{g['interventions']:.0f} / {g['reviewed']:.0f} ({g['flagged']:.0f} flagged) | "
+            f"{g['extra_per_episode']:.1f} | {g['latency_per_episode']:.2f} | {wall:+.2f} |")
+
+
+HEADER = ("| condition | unguarded | guarded | difference, pp [95% BCa] | guarded only / unguarded only | "
+          "McNemar p (exact, two-sided) | interventions / reviewed chunks | extra queries / episode | "
+          "guard time s / episode | wall s / episode vs unguarded |\n"
+          "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("campaign", type=Path)
+    ap.add_argument("--figure", type=Path)
+    args = ap.parse_args()
+    runs = {p.name: load(p) for p in args.campaign.iterdir() if p.is_dir()}
+    runs = {k: v for k, v in runs.items() if v is not None}
+
+    print("Severity sweep of `--stress action` (severity 0 = `--stress none`):\n")
+    print(HEADER)
+    for sev, name in SEVERITY_RUNS.items():
+        if name in runs:
+            print(paired_row("clean" if sev == 0 else f"action@{sev}", *runs[name]))
+    print("\nAblations at the default severity (action@3):\n")
+    print(HEADER)
+    if "action-s3" in runs:
+        print(paired_row("full", *runs["action-s3"]))
+    for v in ABLATIONS:
+        if f"abl-{v}" in runs:
+            print(paired_row(v, *runs[f"abl-{v}"]))
+    print("\nStressors that do not reach the scripted expert (severity 3):\n")
+    print(HEADER)
+    for name in OTHER:
+        if name in runs:
+            print(paired_row(name, *runs[name]))
+
+    if args.figure:
+        from harness import plots
+        from harness.report_sections import forest_row
+
+        series: dict[str, list[Any]] = {"unguarded": [], "guarded": []}
+        diffs, levels = [], []
+        for sev, name in SEVERITY_RUNS.items():
+            if name not in runs:
+                continue
+            c = condition(runs[name][0])
+            for arm in series:
+                a = c["arms"][arm]
+                series[arm].append(plots.RatePoint(sev, a["success_rate"], *a["wilson"]))
+            diffs.append(forest_row(str(sev), c, None))
+            levels.append(sev)
+        png = plots.robustness_plot(series, diffs, levels, "scripted expert, LIBERO-Spatial: action stress")
+        args.figure.write_bytes(png)
+        print(f"\nfigure: {args.figure}")
+
+
+if __name__ == "__main__":
+    main()
