@@ -133,6 +133,8 @@ def execute(
         f"-> {run_dir}",
         file=sys.stderr,
     )
+    if config.guard == "rcrm":
+        print(f"rcrm-harness: RCRM-Guard calibration: {calibration_label(config.calibration)}", file=sys.stderr)
     from harness.records import RecordWriter
 
     bar = Progress(total=len(todo), enabled=progress, arms=config.arms)
@@ -181,3 +183,14 @@ def print_summary(summary: dict[str, Any], run_dir: Path) -> None:
             line += f", paired difference {entry['paired']['difference']:+.3f}"
         print(line, file=sys.stderr)
     print(f"records: {run_dir / 'records.jsonl'}", file=sys.stderr)
+
+
+def calibration_label(path: str | None) -> str:
+    from harness.guard.rcrm.shipped import SHIPPED_DIR
+
+    if path is None:
+        return "none (rule channel only; `rcrm-harness calibrate` writes one)"
+    if Path(path).parent == SHIPPED_DIR:
+        return f"shipped with rcrm-harness ({Path(path).name}: clean init states 40-49; --calibration none to drop it)"
+    return path
+

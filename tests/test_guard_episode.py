@@ -93,3 +93,47 @@ def test_guarded_clean_episodes_match_unguarded_wherever_no_intervention_fired(t
             assert g["actions_digest"] == u["actions_digest"] and g["success"] == u["success"]
         assert rep["flagged"] <= 0.25 * rep["reviewed"]
     assert untouched >= 2
+
+
+def test_guard_on_for_the_default_backbone_uses_the_shipped_calibration(tmp_path):
+    """`--guard on` on scripted/spatial without --calibration runs the calibrated guard; `--calibration none`
+    the rule-only one; the file is one `rcrm-harness calibrate` wrote (its digest is recorded)."""
+    from harness.guard.rcrm.calibration import read
+    from harness.guard.rcrm.shipped import SHIPPED_DIR
+
+    shipped = SHIPPED_DIR / "scripted-libero_spatial.json.gz"
+    data = read(shipped)
+    assert data["backbone"] == "scripted" and data["suite"] == "libero_spatial" and data["backbone_opts"] == {}
+    assert set(data["inits"]) == set(range(40, 50))
+    base = ("run", "--suite", "spatial", "--tasks", "0", "--init", "0", "--max-steps", "16", "--guard", "on",
+            "--workers", "0", "--no-progress")
+    reports = {}
+    for name, extra in (("shipped", ()), ("none", ("--calibration", "none"))):
+        r = run_cli(*base, *extra, "--out", str(tmp_path / name))
+        assert r.returncode == 0, r.stderr
+        (guarded,) = [x for x in records(tmp_path / name) if x["arm"] == "guarded"]
+        reports[name] = guarded["guard_report"]
+        assert "RCRM-Guard calibration: " + ("shipped" if name == "shipped" else "none") in r.stderr
+    assert reports["shipped"]["calibrated"] is True and reports["shipped"]["calibration"] == data["digest"]
+    assert reports["none"]["calibrated"] is False
+
+
+def test_the_shipped_calibration_is_only_for_default_backbone_options():
+    import argparse
+
+    from harness.commands import run as run_command
+    from harness.registry import build_registry
+
+    parser = argparse.ArgumentParser()
+    run_command.add_parser(parser.add_subparsers())
+    registry = build_registry(())
+
+    def calibration(*argv: str) -> str | None:
+        args = parser.parse_args(["run", "--suite", "spatial", *argv])
+        return run_command.calibration_for(args, "libero_spatial", run_command.guard_name(args.guard, registry))
+
+    assert calibration("--guard", "on").endswith("scripted-libero_spatial.json.gz")
+    assert calibration("--guard", "on", "--backbone-opt", "chunk_size=4") is None
+    assert calibration("--guard", "on", "--guard-opt", "variant=record") is None
+    assert calibration("--guard", "identity") is None and calibration("--guard", "off") is None
+    assert calibration("--guard", "on", "--backbone", "zero") is None

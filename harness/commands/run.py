@@ -26,7 +26,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--stress-opt", action="append", metavar="STRESSOR.PARAM=VALUE", help="stressor parameter")
     p.add_argument("--guard", default="off", help="off (unguarded arm only), on (paired arms, RCRM-Guard), or a guard name")
     p.add_argument("--guard-opt", action="append", metavar="KEY=VALUE", help="guard option (repeatable)")
-    p.add_argument("--calibration", help="calibration file written by `rcrm-harness calibrate`")
+    p.add_argument("--calibration", help="RCRM-Guard calibration file written by `rcrm-harness calibrate`; default: "
+                   "the one shipped for the backbone and suite if any (scripted on spatial), `none` for none")
     p.add_argument("--max-steps", type=int, default=None, metavar="N",
                    help="override the suite's official budget (short horizons for wiring tests; not comparable)")
     p.add_argument("--seed", type=int, default=0, help="run seed: keys every stress realisation (default 0)")
@@ -87,6 +88,7 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
     conditions = stress_conditions(
         args.stress, args.severity, split_assignments(args.stress_opt, flag="--stress-opt"), registry
     )
+    guard = guard_name(args.guard, registry)
     config = RunConfig(
         suite=suite_entry.name,
         tasks=tuple(tasks),
@@ -94,9 +96,9 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
         backbone=args.backbone,
         backbone_opts=tuple(sorted(split_assignments(args.backbone_opt, flag="--backbone-opt").items())),
         conditions=conditions,
-        guard=guard_name(args.guard, registry),
+        guard=guard,
         guard_opts=tuple(sorted(split_assignments(args.guard_opt, flag="--guard-opt").items())),
-        calibration=os.path.abspath(args.calibration) if args.calibration else None,
+        calibration=calibration_for(args, suite_entry.name, guard),
         seed=args.seed,
         workers=(os.cpu_count() or 1) if args.workers is None else args.workers,
         episode_timeout=args.episode_timeout,
@@ -111,6 +113,22 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
         max_steps=args.max_steps,
     )
     return config, registry
+
+
+def calibration_for(args: argparse.Namespace, suite: str, guard: str | None) -> str | None:
+    """`--calibration FILE`, `none`, or (not given) the calibration shipped for this backbone and suite, if any."""
+    if args.calibration == "none":
+        return None
+    if args.calibration:
+        return os.path.abspath(args.calibration)
+    opts = dict(split_assignments(args.guard_opt, flag="--guard-opt"))
+    if guard != "rcrm" or opts.get("variant") == "record":
+        return None
+    from harness.guard.rcrm.shipped import shipped_calibration
+
+    opts_given = tuple(split_assignments(args.backbone_opt, flag="--backbone-opt").items())
+    path = shipped_calibration(args.backbone, suite, opts_given)
+    return str(path) if path is not None else None
 
 
 def main(args: argparse.Namespace) -> int:

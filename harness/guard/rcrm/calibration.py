@@ -22,6 +22,7 @@ would produce less than once in 10^risk_decades. A chunk is flagged when p <= fa
 
 from __future__ import annotations
 
+import gzip
 import hashlib
 import json
 import math
@@ -114,8 +115,11 @@ def read(path: str | Path) -> dict[str, Any]:
     if not p.is_file():
         raise UsageError(f"--calibration {path}: no such file (write one with `rcrm-harness calibrate`)")
     try:
-        data = json.loads(p.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+        raw = p.read_bytes()
+        if p.suffix == ".gz":
+            raw = gzip.decompress(raw)
+        data = json.loads(raw.decode())
+    except (OSError, EOFError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise UsageError(f"--calibration {path}: not a readable JSON file ({exc})") from None
     if not isinstance(data, dict) or data.get("type") != KIND:
         raise UsageError(f"--calibration {path}: not an RCRM-Guard calibration file (write one with `rcrm-harness calibrate`)")
@@ -124,7 +128,8 @@ def read(path: str | Path) -> dict[str, Any]:
     episodes = data.get("episodes")
     if not isinstance(episodes, list) or not episodes:
         raise UsageError(f"--calibration {path}: holds no clean episodes; recalibrate")
-    data["digest"] = hashlib.blake2b(p.read_bytes(), digest_size=8).hexdigest()
+    # Of the JSON text, so a gzipped copy (the shipped calibrations) has the digest of the file it was made from.
+    data["digest"] = hashlib.blake2b(raw, digest_size=8).hexdigest()
     return data
 
 
