@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 SEVERITY_RUNS = {0: "clean", 1: "action-s1", 2: "action-s2", 3: "action-s3", 4: "action-s4", 5: "action-s5"}
-ABLATIONS = ("no-rule", "no-heuristic", "no-center", "requery-only", "clip-only")
+ABLATIONS = ("full", "no-rule", "no-heuristic", "no-center", "requery-only", "clip-only")
 OTHER = ("obs-noise", "proprio-noise", "lang-paraphrase")
 
 
@@ -78,14 +78,14 @@ def main() -> None:
     for sev, name in SEVERITY_RUNS.items():
         if name in runs:
             print(paired_row("clean" if sev == 0 else f"action@{sev}", *runs[name]))
-    print("\nAblations at the default severity (action@3):\n")
+    if "action-s4-nodelay" in runs:
+        print(paired_row("action@4 without its delay (init 0-4)", *runs["action-s4-nodelay"]))
+    print("\nAblations at the default severity (action@3), init states 0-4:\n")
     print(HEADER)
-    if "action-s3" in runs:
-        print(paired_row("full", *runs["action-s3"]))
     for v in ABLATIONS:
         if f"abl-{v}" in runs:
             print(paired_row(v, *runs[f"abl-{v}"]))
-    print("\nStressors that do not reach the scripted expert (severity 3):\n")
+    print("\nStressors that do not reach the scripted expert (severity 3, init states 0-2):\n")
     print(HEADER)
     for name in OTHER:
         if name in runs:
