@@ -193,4 +193,3 @@ def calibration_label(path: str | None) -> str:
     if Path(path).parent == SHIPPED_DIR:
         return f"shipped with rcrm-harness ({Path(path).name}: clean init states 40-49; --calibration none to drop it)"
     return path
-

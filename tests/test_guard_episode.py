@@ -122,15 +122,13 @@ def test_the_shipped_calibration_is_only_for_default_backbone_options():
     import argparse
 
     from harness.commands import run as run_command
-    from harness.registry import build_registry
 
     parser = argparse.ArgumentParser()
     run_command.add_parser(parser.add_subparsers())
-    registry = build_registry(())
 
     def calibration(*argv: str) -> str | None:
-        args = parser.parse_args(["run", "--suite", "spatial", *argv])
-        return run_command.calibration_for(args, "libero_spatial", run_command.guard_name(args.guard, registry))
+        config, _ = run_command.config_from_args(parser.parse_args(["run", "--suite", "spatial", *argv]))
+        return config.calibration
 
     assert calibration("--guard", "on").endswith("scripted-libero_spatial.json.gz")
     assert calibration("--guard", "on", "--backbone-opt", "chunk_size=4") is None

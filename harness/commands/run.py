@@ -89,16 +89,19 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
         args.stress, args.severity, split_assignments(args.stress_opt, flag="--stress-opt"), registry
     )
     guard = guard_name(args.guard, registry)
+    backbone_opts = tuple(sorted(split_assignments(args.backbone_opt, flag="--backbone-opt").items()))
+    guard_opts = tuple(sorted(split_assignments(args.guard_opt, flag="--guard-opt").items()))
     config = RunConfig(
         suite=suite_entry.name,
         tasks=tuple(tasks),
         inits=tuple(inits),
         backbone=args.backbone,
-        backbone_opts=tuple(sorted(split_assignments(args.backbone_opt, flag="--backbone-opt").items())),
+        backbone_opts=backbone_opts,
         conditions=conditions,
         guard=guard,
-        guard_opts=tuple(sorted(split_assignments(args.guard_opt, flag="--guard-opt").items())),
-        calibration=calibration_for(args, suite_entry.name, guard),
+        guard_opts=guard_opts,
+        calibration=calibration_for(args.calibration, args.backbone, backbone_opts, suite_entry.name, guard,
+                                    dict(guard_opts)),
         seed=args.seed,
         workers=(os.cpu_count() or 1) if args.workers is None else args.workers,
         episode_timeout=args.episode_timeout,
@@ -115,19 +118,18 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
     return config, registry
 
 
-def calibration_for(args: argparse.Namespace, suite: str, guard: str | None) -> str | None:
+def calibration_for(choice: str | None, backbone: str, backbone_opts: tuple, suite: str, guard: str | None,
+                    guard_opts: dict[str, str]) -> str | None:
     """`--calibration FILE`, `none`, or (not given) the calibration shipped for this backbone and suite, if any."""
-    if args.calibration == "none":
+    if choice == "none":
         return None
-    if args.calibration:
-        return os.path.abspath(args.calibration)
-    opts = dict(split_assignments(args.guard_opt, flag="--guard-opt"))
-    if guard != "rcrm" or opts.get("variant") == "record":
+    if choice:
+        return os.path.abspath(choice)
+    if guard != "rcrm" or guard_opts.get("variant") == "record":
         return None
     from harness.guard.rcrm.shipped import shipped_calibration
 
-    opts_given = tuple(split_assignments(args.backbone_opt, flag="--backbone-opt").items())
-    path = shipped_calibration(args.backbone, suite, opts_given)
+    path = shipped_calibration(backbone, suite, backbone_opts)
     return str(path) if path is not None else None
 
 

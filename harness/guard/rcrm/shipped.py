@@ -19,6 +19,3 @@ def shipped_calibration(backbone: str, suite: str, backbone_opts: tuple) -> Path
     path = SHIPPED_DIR / f"{backbone}-{suite}.json.gz"
     return path if path.is_file() else None
 
-
-def available() -> list[str]:
-    return sorted(p.name.removesuffix(".json.gz") for p in SHIPPED_DIR.glob("*.json.gz"))
