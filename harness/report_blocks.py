@@ -15,7 +15,7 @@ class Heading:
 @dataclass
 class Para:
     text: str
-    kind: str = ""  # "warning", "verdict-pass", "verdict-fail", "note"
+    kind: str = ""  # "warning", "verdict-pass", "verdict-fail", "verdict-inconclusive", "note"
 
 
 @dataclass

@@ -22,6 +22,7 @@ img.plot { display: block; max-width: 100%; margin: .4em 0 1.2em; }
 p.warning { background: #fff4e5; border-left: 4px solid #ff7f0e; padding: .4em .7em; }
 p.verdict-pass { background: #e8f5e9; border-left: 4px solid #2ca02c; padding: .4em .7em; font-weight: 600; }
 p.verdict-fail { background: #fdecea; border-left: 4px solid #d62728; padding: .4em .7em; font-weight: 600; }
+p.verdict-inconclusive { background: #fff8e1; border-left: 4px solid #ff9800; padding: .4em .7em; font-weight: 600; }
 figure.video { display: inline-block; margin: .3em 1em 1em 0; }
 figure.video figcaption { font-size: .85em; color: #444; max-width: 300px; }
 div.grid { display: flex; flex-wrap: wrap; gap: .5em 1.5em; align-items: flex-start; }
@@ -49,7 +50,8 @@ def _md_blocks(blocks: list, plot_dir: str) -> list[str]:
         elif isinstance(block, Heading):
             out += ["#" * block.level + " " + block.text, ""]
         elif isinstance(block, Para):
-            prefix = {"warning": "> **Warning:** ", "verdict-pass": "**", "verdict-fail": "**"}.get(block.kind, "")
+            prefix = {"warning": "> **Warning:** ", "verdict-pass": "**", "verdict-fail": "**",
+                      "verdict-inconclusive": "**"}.get(block.kind, "")
             suffix = "**" if block.kind.startswith("verdict") else ""
             out += [prefix + block.text + suffix, ""]
         elif isinstance(block, Table):

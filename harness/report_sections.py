@@ -40,10 +40,15 @@ def condition_label(stress_id: str) -> str:
 
 
 def forest_row(label: str, entry: dict[str, Any], p_adj: float | None) -> plots.ForestRow:
-    b = entry["paired"]["bootstrap"]
-    lo, hi = b["interval"]
+    """The shown interval (BCa bootstrap where valid, else the score interval) and, for a bootstrap, its percentile."""
+    p = entry["paired"]
+    shown = p.get("interval") or {"interval": p["bootstrap"]["interval"], "method": "bootstrap"}
+    lo, hi = shown["interval"]
+    plo, phi = p["bootstrap"]["percentile"] if shown["method"] == "BCa bootstrap" else (lo, hi)
     note = f"p_Holm {pvalue(p_adj)}" if p_adj is not None else ""
-    return plots.ForestRow(label, b["difference"], lo, hi, b["percentile"][0], b["percentile"][1], note)
+    if shown["method"] != "BCa bootstrap":
+        note = f"{note}, score interval".lstrip(", ")
+    return plots.ForestRow(label, p["bootstrap"]["difference"], lo, hi, plo, phi, note)
 
 
 def run_sections(report: Report, run: RunData, out_dir: Path, margin: float, p_holm: dict, family: str,
@@ -68,12 +73,38 @@ def verdict(report: Report, run: RunData, h: int) -> None:
     if not clean or not clean.get("non_inferiority"):
         return
     ni = clean["non_inferiority"]
-    word = "PASS" if ni["passes"] else "FAIL"
+    style = {"shown": "verdict-pass", "regression": "verdict-fail", "inconclusive": "verdict-inconclusive"}
     report.add(Heading(h, "Non-regression on the clean condition"),
-               Para(f"{word}: guarded - unguarded = {pp(ni['difference'])}, {int(100 * ni['confidence'])}% "
-                    f"{ni['interval_method']} interval {interval(ni['lower'], ni['upper'], True)} pp; passes when "
-                    f"the lower bound is above -{100 * ni['margin']:.1f} pp (margin {ni['margin']:g}).",
-                    "verdict-pass" if ni["passes"] else "verdict-fail"))
+               Para(f"{verdict_word(ni)}. {plain_verdict(ni)}", style[ni["verdict"]]),
+               Para(f"guarded - unguarded = {pp(ni['difference'])} over {ni['pairs']} pairs "
+                    f"({ni['guarded_only']} guarded-only, {ni['unguarded_only']} unguarded-only), "
+                    f"{int(round(100 * ni['confidence']))}% {ni['interval_method']} interval "
+                    f"{interval(ni['lower'], ni['upper'], True)} pp; exact McNemar one-sided p (guarded worse) "
+                    f"{pvalue(ni['p_guarded_worse'])}. Non-inferiority is shown when the lower bound is above "
+                    f"-{100 * ni['margin']:.1f} pp; `rcrm-harness check --non-regression` exits 0 (shown), "
+                    f"1 (regression) or 3 (inconclusive)."))
+
+
+def verdict_word(ni: dict[str, Any]) -> str:
+    return {"shown": "Non-inferiority shown", "regression": "Regression",
+            "inconclusive": "Inconclusive"}[ni["verdict"]]
+
+
+def plain_verdict(ni: dict[str, Any]) -> str:
+    """One sentence for a reader who is not a statistician."""
+    margin = f"{100 * ni['margin']:.1f} points"
+    worst = f"{max(0.0, -100 * ni['lower']):.1f} points"
+    if ni["verdict"] == "shown":
+        return (f"With 95% confidence the guard costs at most {worst} of clean success, less than the {margin} "
+                f"allowed.")
+    if ni["verdict"] == "regression":
+        return (f"The guard makes clean episodes worse: it lost {ni['unguarded_only']} pair(s) the unguarded arm won "
+                f"and won {ni['guarded_only']}, a drop the allowed {margin} does not cover or chance does not explain.")
+    need = ni.get("pairs_needed")
+    plan = (f" About {need} pairs with this discordance would settle it." if need
+            else " No run of this discordance would show it.")
+    return (f"These {ni['pairs']} pairs cannot tell whether the guard costs more than {margin}: they are consistent "
+            f"with a drop of up to {worst}.{plan}")
 
 
 def paired_sections(report: Report, run: RunData, h: int, margin: float, p_holm: dict, family: str) -> None:
@@ -83,28 +114,34 @@ def paired_sections(report: Report, run: RunData, h: int, margin: float, p_holm:
     if not paired:
         return
     report.add(Heading(h, "Paired difference (guarded - unguarded)"))
-    rows, forest, resamples = [], [], "-"
+    rows, forest, resamples, notes = [], [], "-", []
     for sid, e in paired:
         p = e["paired"]
         if p.get("error"):
             rows.append([condition_label(sid), _sev(e), str(p["pairs"])] + ["-"] * 8 + ["error: " + p["error"]])
             continue
-        b, mc, ni = p["bootstrap"], p["mcnemar"], p["non_inferiority"]
+        b, mc = p["bootstrap"], p["mcnemar"]
+        shown = p.get("interval") or {"interval": b["interval"], "method": b["interval_method"], "reason": None}
         resamples = f"{b['n_resamples']:,}"
         adj = p_holm.get((run.run_id, sid))
+        if shown.get("reason"):
+            notes.append(f"{condition_label(sid)}: {shown['method']} interval, because {shown['reason']}.")
         rows.append([
             condition_label(sid), _sev(e), str(p["pairs"]),
             pct(e["arms"]["unguarded"]["success_rate"]), pct(e["arms"]["guarded"]["success_rate"]),
-            pp(b["difference"]), interval(*(b["bca"] or [None, None]), signed=True),
-            interval(*b["percentile"], signed=True), pvalue(mc["p_two_sided"]), pvalue(mc["p_guarded_better"]),
-            pvalue(adj), "pass" if ni["passes"] else "FAIL",
+            pp(b["difference"]), interval(*shown["interval"], signed=True), shown["method"],
+            interval(*b["percentile"], signed=True) if b["method"] == "bootstrap" else "-",
+            pvalue(mc["p_two_sided"]), pvalue(mc["p_guarded_better"]), pvalue(adj),
         ])
         forest.append(forest_row(condition_label(sid), e, adj))
-    report.add(Table(["condition", "severity", "pairs", "unguarded", "guarded", "difference", "95% BCa (pp)",
-                      "95% percentile (pp)", "McNemar p", "p (guarded better)", "Holm p",
-                      f"non-inferior (margin {margin:g})"], rows,
-                     f"Bootstrap: {resamples} resamples of init states within each task, both arms with one index. "
-                     f"McNemar: exact binomial on discordant pairs. {family}."))
+    report.add(Table(["condition", "severity", "pairs", "unguarded", "guarded", "difference", "95% interval (pp)",
+                      "interval", "95% bootstrap percentile (pp)", "McNemar p", "p (guarded better)", "Holm p"], rows,
+                     f"Intervals: BCa bootstrap ({resamples} resamples of init states within each task, both arms with "
+                     f"one index) where at least 10 pairs differ, else Tango's score interval, valid at any "
+                     f"discordance. McNemar: exact binomial on discordant pairs. {family}. The non-inferiority "
+                     f"verdict is for the clean condition only (above)."))
+    for note in notes:
+        report.add(Para(note))
     if forest:
         report.add(Image(f"forest-{slug(run.run_id)}", plots.forest_plot(forest, margin),
                          "forest plot of the paired differences"))
@@ -292,8 +329,12 @@ def _table_counts(d: dict[str, Any]) -> list[str]:
 
 
 def _diff_cell(entry: dict[str, Any]) -> str:
-    b = entry.get("paired", {}).get("bootstrap")
-    return "-" if not b else f"{pp(b['difference'])} {interval(*b['interval'], signed=True)}"
+    p = entry.get("paired", {})
+    b = p.get("bootstrap")
+    if not b:
+        return "-"
+    shown = p.get("interval") or {"interval": b["interval"]}
+    return f"{pp(b['difference'])} {interval(*shown['interval'], signed=True)}"
 
 
 def _sev(entry: dict[str, Any]) -> str:

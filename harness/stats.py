@@ -1,4 +1,5 @@
-"""Paired statistics on aligned arrays: Wilson intervals, exact McNemar, a task-stratified paired bootstrap, Holm.
+"""Paired statistics on aligned arrays: Wilson intervals, exact McNemar, a task-stratified paired bootstrap, Holm,
+Tango's score interval and the three-way non-inferiority verdict.
 
 The data shape is the API. One comparison is three aligned 1-D arrays of the same length, one entry per pair
 (one (task, init state, seed, stress) episode run in both arms):
@@ -23,6 +24,8 @@ What comes from scipy and what is written here:
   resample. A task with a single pair cannot vary under resampling (and scipy refuses one-observation samples),
   so it enters the statistic as a constant.
 - Holm's step-down adjustment: written here (scipy has only Benjamini-Hochberg/Yekutieli).
+- Tango's score interval for the paired difference: written here (closed-form constrained MLE, roots by brentq);
+  it, not the bootstrap, decides non-inferiority, because it stays valid with few or no discordant pairs.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+from scipy import optimize as spo
 from scipy import stats as sps
 
 DEFAULT_CONFIDENCE = 0.95
@@ -281,7 +285,7 @@ def paired_bootstrap(
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# Several comparisons, and the non-regression verdict
+# Several comparisons
 
 
 def holm(pvalues: Sequence[float]) -> list[float]:
@@ -302,32 +306,166 @@ def holm(pvalues: Sequence[float]) -> list[float]:
     return out.tolist()
 
 
+# ---------------------------------------------------------------------------------------------------------------
+# Tango's score interval for a paired difference of proportions, and the non-inferiority verdict
+#
+# Why a score interval and not the bootstrap: the bootstrap resamples the observed differences, so with no
+# discordant pair every resample equals the data and the interval collapses to a point; a short run whose arms agree
+# would "prove" non-inferiority by being short. The score interval inverts a test whose variance comes from the
+# constrained maximum-likelihood fit under each hypothesised difference, so it stays wide when the discordant cells
+# are empty: 100 agreeing pairs give a lower bound of -3.7 points, 200 of -1.9 (Tango 1998, Stat Med 17:891).
+
+
+def tango_statistic(guarded_only: Any, unguarded_only: Any, pairs: Any, delta: Any) -> np.ndarray:
+    """Tango's score statistic for H0: P(guarded only) - P(unguarded only) = delta; vectorised, decreasing in delta.
+
+    With b guarded-only and c unguarded-only pairs of n, and q the constrained MLE of P(unguarded only) under H0:
+    T = (b - c - n delta) / sqrt(n (2 q + delta (1 - delta))), q = (sqrt(B^2 - 4AC) - B) / 2A with A = 2n,
+    B = -b - c + (2n - b + c) delta, C = -c delta (1 - delta). Counts may be real (scaled tables for power).
+    """
+    b = np.asarray(guarded_only, dtype=np.float64)
+    c = np.asarray(unguarded_only, dtype=np.float64)
+    n = np.asarray(pairs, dtype=np.float64)
+    d = np.asarray(delta, dtype=np.float64)
+    a_ = 2.0 * n
+    b_ = -b - c + (2.0 * n - b + c) * d
+    c_ = -c * d * (1.0 - d)
+    q = (np.sqrt(np.maximum(b_ * b_ - 4.0 * a_ * c_, 0.0)) - b_) / (2.0 * a_)
+    var = n * (2.0 * q + d * (1.0 - d))
+    num = b - c - n * d
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = num / np.sqrt(np.maximum(var, 0.0))
+    # a zero variance is a hypothesis the data rule out completely (or, with a zero numerator, fit exactly)
+    return np.where(var > 0, t, np.where(num > 0, np.inf, np.where(num < 0, -np.inf, 0.0)))
+
+
+def _z(confidence: float) -> float:
+    return float(sps.norm.ppf(0.5 + confidence / 2.0))
+
+
+def score_interval(guarded_only: int, unguarded_only: int, pairs: int,
+                   confidence: float = DEFAULT_CONFIDENCE) -> Interval:
+    """Two-sided Tango score interval for (guarded_only - unguarded_only) / pairs, valid at any discordance.
+
+    Its lower end is a one-sided (1 + confidence) / 2 bound (97.5% for the default), the non-inferiority bound.
+    """
+    b, c, n = _table(guarded_only, unguarded_only, pairs)
+    _check_confidence(confidence)
+    z = _z(confidence)
+    point = (b - c) / n
+    eps = 1e-12
+
+    def stat(delta: float) -> float:
+        return float(tango_statistic(b, c, n, delta))
+
+    def bound(lo: float, hi: float, target: float) -> float:
+        return float(spo.brentq(lambda x: stat(x) - target, lo, hi, xtol=1e-12))
+
+    # T is decreasing in delta: the lower end is where T = z (below the point), the upper end where T = -z
+    lo_edge, hi_edge = -1.0 + eps, 1.0 - eps
+    below = min(point, hi_edge)
+    above = max(point, lo_edge)
+    lower = -1.0 if stat(lo_edge) <= z else bound(lo_edge, below, z)
+    upper = 1.0 if stat(hi_edge) >= -z else bound(above, hi_edge, -z)
+    return Interval(max(-1.0, lower), min(1.0, upper))
+
+
+VERDICT_EXIT_CODES = {"shown": 0, "regression": 1, "inconclusive": 3}
+
+
 @dataclass(frozen=True)
 class NonInferiority:
-    """Passes when the lower bound of the paired interval of (guarded - unguarded) is above -margin."""
+    """The clean-case verdict on (guarded - unguarded) at a margin, from the discordant counts.
 
-    passes: bool
+    verdict: "shown" when the score interval's lower end (a one-sided 97.5% bound) is above -margin;
+    "regression" when the guarded arm is significantly worse (exact McNemar, one-sided, at (1 - confidence) / 2,
+    with more unguarded-only pairs) or the point estimate is at or below -margin; else "inconclusive".
+    `pairs_needed` (inconclusive only): the smallest run with the same discordance rates (guarded-only and
+    unguarded-only pairs per pair) that would show non-inferiority; None when no run size would (the observed
+    difference is at or below -margin).
+    """
+
+    verdict: str
     margin: float
     lower: float
     upper: float
     difference: float
-    interval_method: str
+    pairs: int
+    guarded_only: int
+    unguarded_only: int
+    p_guarded_worse: float
+    pairs_needed: int | None
     confidence: float
+    interval_method: str = "Tango score"
+
+    @property
+    def passes(self) -> bool:
+        return self.verdict == "shown"
+
+    @property
+    def exit_code(self) -> int:
+        return VERDICT_EXIT_CODES[self.verdict]
 
     def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        return {**asdict(self), "passes": self.passes}
 
 
-def non_inferiority(boot: PairedBootstrap, margin: float = DEFAULT_MARGIN) -> NonInferiority:
-    """The clean-case gate: lower bound of the preferred (BCa, else percentile) interval > -margin.
+def non_inferiority(guarded_only: int, unguarded_only: int, pairs: int, margin: float = DEFAULT_MARGIN,
+                    confidence: float = DEFAULT_CONFIDENCE) -> NonInferiority:
+    """Three-way non-inferiority verdict for paired binary outcomes (see `NonInferiority`)."""
+    b, c, n = _table(guarded_only, unguarded_only, pairs)
+    if not math.isfinite(margin) or not 0 <= margin < 1:
+        raise ValueError(f"margin must be a finite number in [0, 1), got {margin}")
+    iv = score_interval(b, c, n, confidence)
+    diff = (b - c) / n
+    p_worse = mcnemar_exact(b, c).p_guarded_worse
+    alpha_one_sided = (1.0 - confidence) / 2.0
+    if iv.low > -margin:
+        verdict = "shown"
+    elif (c > b and p_worse < alpha_one_sided) or diff <= -margin:
+        verdict = "regression"
+    else:
+        verdict = "inconclusive"
+    needed = pairs_needed(b, c, n, margin, confidence) if verdict == "inconclusive" else None
+    return NonInferiority(verdict, margin, iv.low, iv.high, diff, n, b, c, p_worse, needed, confidence)
 
-    A two-sided 95% interval's lower bound is a one-sided 97.5% bound, the usual convention for non-inferiority.
+
+def non_inferiority_shown(guarded_only: Any, unguarded_only: Any, pairs: Any, margin: float = DEFAULT_MARGIN,
+                          confidence: float = DEFAULT_CONFIDENCE) -> np.ndarray:
+    """Vectorised "shown" test: lower bound > -margin  <=>  T(-margin) > z, since T decreases in delta."""
+    return tango_statistic(guarded_only, unguarded_only, pairs, -margin) > _z(confidence)
+
+
+def pairs_needed(guarded_only: int, unguarded_only: int, pairs: int, margin: float = DEFAULT_MARGIN,
+                 confidence: float = DEFAULT_CONFIDENCE, limit: int = 10**9) -> int | None:
+    """Smallest number of pairs that shows non-inferiority at the observed discordance rates; None if none does.
+
+    The table is scaled, not resampled: b/n and c/n stay as observed, so this is the run size at which these very
+    rates would be enough (a planning figure, like a power calculation at the observed effect).
     """
-    if not margin >= 0 or not math.isfinite(margin):
-        raise ValueError(f"margin must be a finite number >= 0, got {margin}")
-    iv = boot.preferred
-    return NonInferiority(iv.low > -margin, margin, iv.low, iv.high, boot.difference, boot.preferred_name,
-                          boot.confidence)
+    b, c, n = _table(guarded_only, unguarded_only, pairs)
+    if (b - c) / n <= -margin:
+        return None
+    rb, rc = b / n, c / n
+
+    def shown(m: int) -> bool:
+        return bool(non_inferiority_shown(rb * m, rc * m, m, margin, confidence))
+
+    if shown(n):
+        return n
+    hi = n
+    while not shown(hi):
+        hi *= 2
+        if hi > limit:
+            return None
+    lo = hi // 2
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if shown(mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -345,6 +483,15 @@ def _paired_bool(unguarded: Any, guarded: Any) -> tuple[np.ndarray, np.ndarray]:
         if arr.size and not np.all((arr == 0) | (arr == 1)):
             raise ValueError(f"{name} must hold successes as 0/1 or booleans")
     return u.astype(bool), g.astype(bool)
+
+
+def _table(guarded_only: int, unguarded_only: int, pairs: int) -> tuple[int, int, int]:
+    b, c, n = int(guarded_only), int(unguarded_only), int(pairs)
+    if n < 1:
+        raise ValueError(f"need at least one pair, got {n}")
+    if b < 0 or c < 0 or b + c > n:
+        raise ValueError(f"need 0 <= guarded_only + unguarded_only <= pairs, got {b} + {c} of {n}")
+    return b, c, n
 
 
 def _check_confidence(confidence: float) -> None:

@@ -4,7 +4,9 @@ A script reads the statistics from here without recomputing them:
 
     conditions[stress_id]["arms"][arm]       successes, episodes, errors, success_rate, wilson, per_task, guard_cost
     conditions[stress_id]["paired"]          pairs, both_succeed, guarded_only, unguarded_only, neither, difference,
-                                             per_task, mcnemar (with p_holm), bootstrap, non_inferiority, error
+                                             per_task, mcnemar (with p_holm), bootstrap, score_interval,
+                                             interval (the one a reader is shown, with its method and why),
+                                             non_inferiority (verdict shown/regression/inconclusive), error
     conditions[stress_id]["stress"]          label and severity (parsed from the stress id)
     sweeps[label]                            [{severity, stress_id}, ...] when a run swept severities
     stats                                    confidence, resamples, margin, bootstrap seed, Holm family
@@ -31,11 +33,13 @@ from harness.stats import (
     mcnemar_exact,
     non_inferiority,
     paired_bootstrap,
+    score_interval,
     wilson,
 )
 
 SCHEMA_VERSION = 1  # keys were only added since the first version; readers of version 1 keep working
 BOOTSTRAP_KEY = "rcrm-harness/summary/paired-bootstrap"
+MIN_DISCORDANT_FOR_BOOTSTRAP = 10
 GUARD_COST_FIELDS = ("interventions", "extra_queries", "added_latency_s")
 _STRESS_PART = re.compile(r"^(?P<name>[^@]+)@(?P<sev>\d+)$")
 
@@ -80,6 +84,12 @@ def summarize(
             "bootstrap": f"paired, stratified by task; generator keyed by ({BOOTSTRAP_KEY!r}, {seed}, stress_id)",
             "wilson": "Wilson score interval, no continuity correction",
             "mcnemar": "exact binomial test on the discordant pairs",
+            "score_interval": "Tango's score interval for a paired difference of proportions (valid at any discordance)",
+            "non_inferiority": ("shown: score interval's lower end (one-sided 97.5%) above -margin; regression: exact "
+                                "McNemar one-sided p < 2.5% with more unguarded-only pairs, or difference <= -margin; "
+                                "else inconclusive"),
+            "interval_shown": (f"BCa bootstrap with at least {MIN_DISCORDANT_FOR_BOOTSTRAP} discordant pairs, "
+                               "else the score interval"),
             "holm_family": family,
         },
     }
@@ -152,7 +162,11 @@ def paired_summary(
     out["per_task"] = per_task
     out["mcnemar"] = mcnemar_exact(d.guarded_only, d.unguarded_only).as_dict()
     out["bootstrap"] = boot.as_dict()
-    out["non_inferiority"] = non_inferiority(boot, margin).as_dict()
+    score = score_interval(d.guarded_only, d.unguarded_only, d.pairs, confidence)
+    out["score_interval"] = {"interval": score.as_list(), "method": "Tango score", "confidence": confidence}
+    out["interval"] = shown_interval(out["bootstrap"], out["score_interval"], d.guarded_only + d.unguarded_only)
+    # The verdict is always the score test's: a bootstrap of few discordant pairs cannot decide anything.
+    out["non_inferiority"] = non_inferiority(d.guarded_only, d.unguarded_only, d.pairs, margin, confidence).as_dict()
     g_recs = [r for r in records if r.arm == "guarded"]
     u_recs = [r for r in records if r.arm == "unguarded"]
     out["cost"] = {
@@ -161,6 +175,29 @@ def paired_summary(
         "wall_s_per_episode": _diff(_mean([r.wall_s for r in g_recs]), _mean([r.wall_s for r in u_recs])),
     }
     return out
+
+
+def shown_interval(bootstrap: dict[str, Any], score: dict[str, Any], discordant: int) -> dict[str, Any]:
+    """The interval a reader is shown for the paired difference: the bootstrap's BCa where it is valid, else the score
+    interval, with the reason.
+
+    The stratified bootstrap describes a stressed effect well when there is something to resample; with no discordant
+    pair every resample equals the data (a zero-width interval), and with only a handful its intervals are too narrow
+    (they cannot reach beyond the differences observed). Below MIN_DISCORDANT_FOR_BOOTSTRAP discordant pairs, or
+    where BCa is undefined, the score interval, valid at any discordance, is shown instead.
+    """
+    if bootstrap["method"] == "degenerate" or discordant == 0:
+        reason = "no pair differs, so every bootstrap resample equals the data (a zero-width interval)"
+    elif discordant < MIN_DISCORDANT_FOR_BOOTSTRAP:
+        reason = (f"only {discordant} discordant pair(s): a bootstrap of so few cannot reach beyond the differences "
+                  f"observed (it needs {MIN_DISCORDANT_FOR_BOOTSTRAP})")
+    elif bootstrap["bca"] is None:
+        reason = "BCa is undefined here (the observed difference sits at the edge of the bootstrap distribution)"
+    else:
+        return {"interval": bootstrap["bca"], "method": "BCa bootstrap", "confidence": bootstrap["confidence"],
+                "reason": None}
+    return {"interval": score["interval"], "method": "Tango score", "confidence": score["confidence"],
+            "reason": reason}
 
 
 def paired_counts(records: list[EpisodeRecord]) -> dict[str, Any]:

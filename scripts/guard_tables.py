@@ -49,17 +49,18 @@ def guard_counts(records: list[dict[str, Any]]) -> dict[str, float]:
 def paired_row(label: str, summary: dict[str, Any], records: list[dict[str, Any]]) -> str:
     c = condition(summary)
     p = c["paired"]
-    b, m = p["bootstrap"], p["mcnemar"]
+    m = p["mcnemar"]
+    lo, hi = p["interval"]["interval"]  # BCa bootstrap where at least 10 pairs differ, else the score interval
     g = guard_counts(records)
     wall = c["arms"]["guarded"]["wall_s_mean"] - c["arms"]["unguarded"]["wall_s_mean"]
     return (f"| {label} | {rate(c['arms']['unguarded'])} | {rate(c['arms']['guarded'])} | "
-            f"{100 * p['difference']:+.0f} [{100 * b['bca'][0]:+.0f}, {100 * b['bca'][1]:+.0f}] | "
+            f"{100 * p['difference']:+.0f} [{100 * lo:+.0f}, {100 * hi:+.0f}] ({p['interval']['method']}) | "
             f"{m['guarded_only']} / {m['unguarded_only']} | {m['p_two_sided']:.2g} | "
             f"{g['interventions']:.0f} / {g['reviewed']:.0f} ({g['flagged']:.0f} flagged) | "
             f"{g['extra_per_episode']:.1f} | {g['latency_per_episode']:.2f} | {wall:+.2f} |")
 
 
-HEADER = ("| condition | unguarded | guarded | difference, pp [95% BCa] | guarded only / unguarded only | "
+HEADER = ("| condition | unguarded | guarded | difference, pp [95% interval] | guarded only / unguarded only | "
           "McNemar p (exact, two-sided) | interventions / reviewed chunks | extra queries / episode | "
           "guard time s / episode | wall s / episode vs unguarded |\n"
           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")

@@ -159,23 +159,31 @@ def test_a_missing_partner_is_an_error(tmp_path, capsys):
 # -- check --------------------------------------------------------------------------------------------------------
 
 
-def test_check_exits_1_on_a_regression_and_0_otherwise(tmp_path, capsys):
+def test_check_has_three_verdicts_with_their_exit_codes(tmp_path, capsys):
     bad = _clean_run(tmp_path / "bad", harm=0.2, rescue=0.0, seed_rng=1)
     good = _clean_run(tmp_path / "good", harm=0.0, rescue=0.02, seed_rng=2)
     proc = run_cli("check", str(bad), "--non-regression", "--margin", "0.02")
     assert proc.returncode == 1, proc.stderr
     lines = proc.stdout.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("FAIL non-regression") and "BCa interval [" in lines[0]
+    assert len(lines) == 1 and lines[0].startswith("REGRESSION (none, 250 pairs") and "Tango score interval [" in lines[0]
     assert cli_main(["check", str(good), "--non-regression"]) == 0
     out = capsys.readouterr().out.strip()
-    assert out.startswith("PASS non-regression (none, 250 pairs)") and "> -0.02" in out
-    # the verdict is the summary's: the interval printed is the one summary.json would carry
-    s = summarize(final_records(read_records(good / "records.jsonl")))
-    lo, hi = s["conditions"]["none"]["paired"]["bootstrap"]["bca"]
-    assert f"[{lo:+.4f}, {hi:+.4f}]" in out
-    # a looser margin can flip the verdict of the regressed run only if its lower bound is above it
-    ni = summarize(final_records(read_records(bad / "records.jsonl")))["conditions"]["none"]["paired"]["non_inferiority"]
-    assert ni["lower"] < -0.02 and not ni["passes"]
+    assert out.startswith("NON-INFERIOR (none, 250 pairs") and "> -2.0 pp" in out
+    # the verdict is the summary's: the interval printed (in points) is the one summary.json carries
+    ni = summarize(final_records(read_records(good / "records.jsonl")))["conditions"]["none"]["paired"]["non_inferiority"]
+    assert ni["verdict"] == "shown" and f"[{100 * ni['lower']:+.1f}, {100 * ni['upper']:+.1f}] pp" in out
+    assert f"{ni['guarded_only']} guarded-only, {ni['unguarded_only']} unguarded-only" in out
+    # a short run whose arms agree everywhere can no longer pass by being short: inconclusive, exit 3, with the
+    # number of pairs that would decide
+    agree = write_run(tmp_path / "agree", [episode(t, i, arm, True) for t in range(2) for i in range(5)
+                                           for arm in ("unguarded", "guarded")],
+                      manifest("agree", tasks=range(2), inits=range(5)))
+    proc = run_cli("check", str(agree), "--non-regression")
+    assert proc.returncode == 3, proc.stdout + proc.stderr
+    assert proc.stdout.startswith("INCONCLUSIVE (none, 10 pairs; 0 guarded-only, 0 unguarded-only)")
+    assert "about 189 pairs would show non-inferiority at 2.0 pp" in proc.stdout
+    # a wider margin that the bound clears turns the same run into a pass
+    assert cli_main(["check", str(agree), "--non-regression", "--margin", "0.3"]) == 0
 
 
 def test_check_refuses_what_it_cannot_judge(tmp_path, capsys):

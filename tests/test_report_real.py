@@ -8,8 +8,10 @@ from pathlib import Path
 
 import pytest
 
+from harness.commands.check import VERDICT_WORDS
 from harness.records import read_records
 from harness.runner import final_records
+from harness.stats import non_inferiority
 from harness.summary import summarize
 from tests.conftest import run_cli
 from tests.report_runs import independent_summary, real_run
@@ -73,8 +75,15 @@ def test_real_run_report_shows_everything(reported):
 
 
 def test_real_run_check_and_compare(reported):
+    # one real clean pair cannot show non-inferiority: the gate says so (exit 3) with the statistics' numbers
     proc = run_cli("check", str(reported), "--non-regression")
-    assert proc.returncode == 0 and proc.stdout.startswith("PASS non-regression (none, 1 pairs)"), proc.stdout
+    p = summarize(final_records(read_records(reported / "records.jsonl")))["conditions"]["none"]["paired"]
+    b, c = p["guarded_only"], p["unguarded_only"]
+    ni = non_inferiority(b, c, 1)
+    assert proc.returncode == ni.exit_code, proc.stdout
+    assert proc.stdout.startswith(f"{VERDICT_WORDS[ni.verdict]} (none, 1 pairs; {b} guarded-only"), proc.stdout
+    assert ni.verdict != "shown"  # one pair can show nothing
+    assert f"[{100 * ni.lower:+.1f}, {100 * ni.upper:+.1f}] pp" in proc.stdout
     proc = run_cli("compare", str(reported), str(reported))
     assert proc.returncode == 0, proc.stderr
     assert "A/A: the unguarded arms differ in 0 of 1 pairs' success and 0 pairs' executed actions" in proc.stdout

@@ -14,14 +14,16 @@ from statsmodels.stats.proportion import proportion_confint
 
 from harness.stats import (
     Interval,
-    PairedBootstrap,
     UnpairedError,
     align_pairs,
     discordance,
     holm,
     mcnemar_exact,
     non_inferiority,
+    non_inferiority_shown,
     paired_bootstrap,
+    score_interval,
+    tango_statistic,
     wilson,
 )
 
@@ -259,20 +261,141 @@ def test_coverage_near_nominal():
     assert abs(hit_pct / sims - 0.95) <= 0.03, hit_pct / sims
 
 
-# -- non-inferiority ----------------------------------------------------------------------------------------------
+# -- score interval and non-inferiority ---------------------------------------------------------------------------
+#
+# The grid of the gate's operating range: pair counts, and the guarded-only rate r of a world whose unguarded-only
+# rate is r + margin, so that the true difference is exactly -margin (r = 0 is the low-discordance corner: the guard
+# never wins a pair and loses 2% of them).
+MARGIN = 0.02
+GRID_N = (20, 50, 100, 200, 500)
+GRID_R = (0.0, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2)
 
 
-def _boot(lo: float, hi: float, method: str = "bootstrap", bca: bool = True) -> PairedBootstrap:
-    iv = Interval(lo, hi)
-    return PairedBootstrap((lo + hi) / 2, Interval(lo - 0.01, hi + 0.01), iv if bca else None, 0.95, 1000, 100, 5,
-                           method)
+def _tables(n: int) -> tuple[np.ndarray, np.ndarray]:
+    b, c = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+    keep = b + c <= n
+    return b[keep], c[keep]
 
 
-def test_non_inferiority():
-    assert non_inferiority(_boot(-0.015, 0.03), 0.02).passes
-    assert not non_inferiority(_boot(-0.025, 0.03), 0.02).passes
-    assert not non_inferiority(_boot(-0.02, 0.03), 0.02).passes  # "above -margin" is strict
-    ni = non_inferiority(_boot(-0.015, 0.03, bca=False), 0.02)  # percentile when BCa is undefined
-    assert ni.interval_method == "percentile" and ni.lower == pytest.approx(-0.025) and not ni.passes
+def _table_probabilities(n: int, pb: float, pc: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every 2x2 table's (b, c) with its exact trinomial probability."""
+    from scipy.stats import multinomial
+
+    b, c = _tables(n)
+    prob = multinomial.pmf(np.stack([b, c, n - b - c], axis=1), n, [pb, pc, 1 - pb - pc])
+    return b, c, prob
+
+
+def _independent_score(b: int, c: int, n: int, delta: float) -> float:
+    """Tango's statistic with the constrained MLE found numerically (no closed form): an independent reference."""
+    from scipy.optimize import minimize_scalar
+
+    # cells (p12, p21, rest) with p12 - p21 = delta; maximise the likelihood over p21
+    lo, hi = max(0.0, -delta) + 1e-12, min(1.0, (1 - delta) / 2) - 1e-12
+
+    def nll(q: float) -> float:
+        p12, p21 = q + delta, q
+        rest = 1 - p12 - p21
+        return -(b * math.log(max(p12, 1e-300)) + c * math.log(max(p21, 1e-300)) + (n - b - c) * math.log(max(rest, 1e-300)))
+
+    q = minimize_scalar(nll, bounds=(lo, hi), method="bounded", options={"xatol": 1e-13}).x
+    return (b - c - n * delta) / math.sqrt(n * (2 * q + delta * (1 - delta)))
+
+
+def test_score_interval_known_values():
+    # zero discordance: T = n d / sqrt(n d (1 - d)) at delta = -d, so the bound is z^2 / (n + z^2)
+    for n in (1, 20, 100, 200, 1000):
+        iv = score_interval(0, 0, n)
+        assert iv.low == pytest.approx(-Z**2 / (n + Z**2), abs=1e-9) and iv.high == pytest.approx(-iv.low)
+    assert score_interval(0, 0, 100).low == pytest.approx(-0.037, abs=5e-4)  # the issue's numbers
+    assert score_interval(0, 0, 200).low == pytest.approx(-0.019, abs=5e-4)
+    # the bounds are where the independently computed statistic equals -/+ z
+    for b, c, n in ((3, 0, 10), (2, 3, 100), (10, 12, 500), (0, 5, 100), (7, 1, 40)):
+        iv = score_interval(b, c, n)
+        assert _independent_score(b, c, n, iv.low) == pytest.approx(Z, abs=1e-4), (b, c, n)
+        assert _independent_score(b, c, n, iv.high) == pytest.approx(-Z, abs=1e-4), (b, c, n)
+        assert iv.low < (b - c) / n < iv.high
+    assert score_interval(5, 0, 5).high == 1.0 and score_interval(0, 5, 5).low == -1.0
     with pytest.raises(ValueError):
-        non_inferiority(_boot(0, 0), -0.1)
+        score_interval(3, 3, 5)
+    with pytest.raises(ValueError):
+        score_interval(0, 0, 0)
+
+
+def test_score_interval_coverage_over_the_grid():
+    """Exact coverage (every table, weighted by its probability) of the 95% interval at the true difference -margin.
+
+    Exact enumeration, not simulation: no Monte Carlo error to budget for in the corner where it matters. A table's
+    interval covers delta exactly when |T(delta)| < z (T decreases in delta); the known-values test ties that set to
+    `score_interval`'s roots.
+    """
+    worst = []
+    for n in GRID_N:
+        for r in GRID_R:
+            b, c, prob = _table_probabilities(n, r, r + MARGIN)
+            coverage = float(np.sum(prob * (np.abs(tango_statistic(b, c, n, -MARGIN)) < Z)))
+            expected_discordant = n * (2 * r + MARGIN)
+            # never more than two points below nominal; conservative only where so few pairs differ that every
+            # possible table's interval holds the truth (discreteness, not the method)
+            assert coverage >= 0.93, (n, r, coverage)
+            if expected_discordant >= 5:
+                assert coverage <= 0.97, (n, r, coverage)
+            worst.append(coverage)
+    assert min(worst) < 0.95 < max(worst)  # the grid reaches both sides of nominal: it is not a vacuous check
+
+
+def test_gate_type_one_error_at_the_margin():
+    """Simulated runs at a true regression of exactly -margin pass the gate at most 2.5% of the time (+ MC error)."""
+    rng = np.random.default_rng(20261215)
+    sims = 20_000
+    mc = 3 * math.sqrt(0.025 * 0.975 / sims)
+    for n in GRID_N:
+        for r in GRID_R:
+            counts = rng.multinomial(n, [r, r + MARGIN, 1 - 2 * r - MARGIN], size=sims)
+            passes = non_inferiority_shown(counts[:, 0], counts[:, 1], n, MARGIN)
+            assert passes.mean() <= 0.025 + mc, (n, r, passes.mean())
+
+
+def test_the_old_bootstrap_gate_failed_that_test():
+    """The check above can fail: the degenerate-bootstrap gate it replaces passes far too often at the margin."""
+    rng = np.random.default_rng(7)
+    n, sims = 100, 4000
+    counts = rng.multinomial(n, [0.0, MARGIN, 1 - MARGIN], size=sims)
+    # zero-width "interval" when no pair differs: the old gate passed every run with c = 0
+    old_passes = counts[:, 1] == 0
+    assert old_passes.mean() > 0.1
+    assert non_inferiority_shown(counts[:, 0], counts[:, 1], n, MARGIN).mean() <= 0.025
+
+
+def test_vectorised_gate_agrees_with_the_verdict():
+    for n in (6, 50):
+        for b, c in zip(*_tables(n)):
+            ni = non_inferiority(int(b), int(c), n, MARGIN)
+            assert ni.passes == bool(non_inferiority_shown(b, c, n, MARGIN)), (b, c, n)
+            assert ni.passes == (ni.lower > -MARGIN)
+
+
+def test_three_verdicts():
+    shown = non_inferiority(0, 0, 200)
+    assert shown.verdict == "shown" and shown.exit_code == 0 and shown.pairs_needed is None
+    # 100 agreeing pairs: the bound is -3.7 points, so 2 points is not shown, and nothing is refuted
+    inc = non_inferiority(0, 0, 100)
+    assert inc.verdict == "inconclusive" and inc.exit_code == 3 and inc.lower == pytest.approx(-0.037, abs=5e-4)
+    assert inc.pairs_needed == 189  # smallest n with z^2 / (n + z^2) < 0.02
+    assert non_inferiority(0, 0, inc.pairs_needed).verdict == "shown"
+    assert non_inferiority(0, 0, inc.pairs_needed - 1).verdict == "inconclusive"
+    # a significant McNemar with more unguarded-only pairs is a regression even above the margin's point
+    reg = non_inferiority(0, 7, 400)
+    assert reg.difference > -MARGIN and reg.p_guarded_worse < 0.025 and reg.verdict == "regression"
+    assert reg.exit_code == 1
+    # a point estimate at the margin is a regression; one discordant pair of six (the issue's case) is one too
+    assert non_inferiority(1, 3, 100).verdict == "regression"
+    assert non_inferiority(0, 1, 6).verdict == "regression"
+    # not significant, above the margin, not shown: inconclusive, with a run size that would show it
+    mixed = non_inferiority(2, 3, 100)
+    assert mixed.verdict == "inconclusive" and mixed.pairs_needed is not None and mixed.pairs_needed > 100
+    scaled = mixed.pairs_needed
+    assert bool(non_inferiority_shown(0.02 * scaled, 0.03 * scaled, scaled, MARGIN))
+    assert not bool(non_inferiority_shown(0.02 * (scaled - 1), 0.03 * (scaled - 1), scaled - 1, MARGIN))
+    with pytest.raises(ValueError):
+        non_inferiority(0, 0, 10, margin=-0.1)

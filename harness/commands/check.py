@@ -1,28 +1,33 @@
 """`rcrm-harness check RUN_DIR --non-regression [--margin 0.02]`: a CI gate on the clean condition.
 
-Exit 0 when the guard is non-inferior on the clean condition (the lower bound of the 95% paired interval of
-guarded - unguarded is above -margin), 1 when it is not, 2 when the run cannot be judged (no paired clean
-condition, a missing partner in a pair). One line of verdict with the interval, on stdout.
+Three verdicts from the paired clean episodes (Tango's score interval for guarded - unguarded, exact McNemar):
+exit 0 non-inferiority shown (the interval's lower end, a one-sided 97.5% bound, is above -margin); exit 1
+regression (guarded significantly worse by exact one-sided McNemar at 2.5%, or the difference at or below -margin);
+exit 3 inconclusive (neither shown nor refuted: the line says how many pairs at this discordance would show it);
+exit 2 when the run cannot be judged (no paired clean condition, a missing partner in a pair). One verdict line,
+on stdout, differences in percentage points.
 """
 
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from harness.errors import UsageError
-from harness.stats import DEFAULT_MARGIN
+from harness.stats import DEFAULT_MARGIN, VERDICT_EXIT_CODES
 
 CLEAN = "none"
+VERDICT_WORDS = {"shown": "NON-INFERIOR", "regression": "REGRESSION", "inconclusive": "INCONCLUSIVE"}
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("check", help="gate: exit 1 when the guard regresses the clean success rate",
-                       description=__doc__)
+    p = sub.add_parser("check", help="gate: exit 0 non-inferior, 1 regression, 3 inconclusive, 2 cannot judge",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run", metavar="RUN_DIR")
     p.add_argument("--non-regression", action="store_true",
-                   help="pass when the 95%% paired interval's lower bound is above -margin")
+                   help="judge non-inferiority of the guarded arm on the clean condition")
     p.add_argument("--margin", type=float, default=DEFAULT_MARGIN,
-                   help=f"allowed drop in success rate (default {DEFAULT_MARGIN} = 2 points)")
+                   help=f"allowed drop in success rate, as a fraction (default {DEFAULT_MARGIN} = 2 points)")
     p.add_argument("--condition", default=CLEAN, help="stress condition to judge (default: none, the clean case)")
     p.set_defaults(handler=main)
 
@@ -49,9 +54,27 @@ def main(args: argparse.Namespace) -> int:
     if paired.get("error"):
         raise UsageError(f"{args.run}: cannot judge '{args.condition}': {paired['error']}")
     ni = paired["non_inferiority"]
-    verdict = "PASS" if ni["passes"] else "FAIL"
-    relation = ">" if ni["passes"] else "<="
-    print(f"{verdict} non-regression ({args.condition}, {paired['pairs']} pairs): guarded - unguarded = "
-          f"{ni['difference']:+.4f}, {int(100 * ni['confidence'])}% {ni['interval_method']} interval "
-          f"[{ni['lower']:+.4f}, {ni['upper']:+.4f}]; lower bound {relation} -{ni['margin']:g}")
-    return 0 if ni["passes"] else 1
+    print(verdict_line(ni, args.condition))
+    return VERDICT_EXIT_CODES[ni["verdict"]]
+
+
+def verdict_line(ni: dict[str, Any], condition: str = CLEAN) -> str:
+    """The one line a person reads: verdict, difference and interval in points, discordant counts, what would decide."""
+    margin_pp = 100 * ni["margin"]
+    head = (f"{VERDICT_WORDS[ni['verdict']]} ({condition}, {ni['pairs']} pairs; "
+            f"{ni['guarded_only']} guarded-only, {ni['unguarded_only']} unguarded-only): guarded - unguarded = "
+            f"{100 * ni['difference']:+.1f} pp, {int(round(100 * ni['confidence']))}% {ni['interval_method']} "
+            f"interval [{100 * ni['lower']:+.1f}, {100 * ni['upper']:+.1f}] pp")
+    if ni["verdict"] == "shown":
+        return f"{head}; lower bound > -{margin_pp:.1f} pp: non-inferiority shown at margin {margin_pp:.1f} pp"
+    if ni["verdict"] == "regression":
+        if ni["difference"] <= -ni["margin"]:
+            why = f"the difference is at or below -{margin_pp:.1f} pp"
+        else:
+            why = "guarded significantly worse"
+        return (f"{head}; {why} (exact McNemar one-sided p = {ni['p_guarded_worse']:.3g}): regression")
+    need = ni.get("pairs_needed")
+    plan = (f"at this discordance about {need} pairs would show non-inferiority at {margin_pp:.1f} pp"
+            if need else f"no run size at this discordance would show {margin_pp:.1f} pp")
+    return (f"{head}; lower bound <= -{margin_pp:.1f} pp and no significant regression (exact McNemar one-sided "
+            f"p = {ni['p_guarded_worse']:.3g}): inconclusive; {plan}")
