@@ -288,6 +288,34 @@ def test_report_numbers_are_the_records_numbers(sweep_run, sweep_report):
         assert (f"{pv:.2g}" if pv < 0.001 else f"{pv:.3f}") in cells
 
 
+def test_report_states_the_clean_verdict_plainly_and_never_shows_a_collapsed_bootstrap(sweep_run, sweep_report):
+    md = (sweep_run / "report.md").read_text()
+    s = summarize(final_records(read_records(sweep_run / "records.jsonl")))
+    clean = s["conditions"]["none"]["paired"]
+    ni = clean["non_inferiority"]
+    # the constructed clean condition lost one pair and won none: not a regression, not shown either
+    assert (ni["guarded_only"], ni["unguarded_only"], ni["verdict"]) == (0, 1, "inconclusive")
+    assert f"**Inconclusive. These 100 pairs cannot tell whether the guard costs more than 2.0 points" in md
+    assert f"About {ni['pairs_needed']} pairs with this discordance would settle it." in md
+    # fewer than 10 discordant pairs: the score interval is the one shown, with the reason, never the bootstrap's
+    assert clean["interval"]["method"] == "Tango score" and "only 1 discordant pair" in clean["interval"]["reason"]
+    lo, hi = clean["score_interval"]["interval"]
+    assert f"| -1.0 pp | [{100 * lo:+.1f}, {100 * hi:+.1f}] | Tango score |" in md
+    assert "clean (no stress): Tango score interval, because only 1 discordant pair" in md
+    # the severity-3 condition has plenty of discordant pairs: the BCa bootstrap is shown
+    assert s["conditions"]["action_noise@3"]["paired"]["interval"]["method"] == "BCa bootstrap"
+    # the non-inferiority verdict belongs to the clean condition only: no per-condition verdict column
+    assert "non-inferior (margin" not in md
+
+
+def test_report_says_regression_and_shown(tmp_path):
+    bad = _clean_run(tmp_path / "bad", harm=0.2, rescue=0.0, seed_rng=1)
+    good = _clean_run(tmp_path / "good", harm=0.0, rescue=0.02, seed_rng=2)
+    assert cli_main(["report", str(bad)]) == 0 and cli_main(["report", str(good)]) == 0
+    assert "**Regression. The guard makes clean episodes worse" in (bad / "report.md").read_text()
+    assert "**Non-inferiority shown. With 95% confidence the guard costs at most" in (good / "report.md").read_text()
+
+
 def test_combined_report_for_several_runs(tmp_path, sweep_run):
     other = _clean_run(tmp_path / "other", harm=0.0, rescue=0.1, seed_rng=5, inits=range(10))
     out = tmp_path / "combined"
