@@ -80,6 +80,8 @@ class RunConfig:
     render: str = "on-demand"
     save_trajectories: bool = False
     video: int = 0
+    # Demonstration capture (`rcrm-harness demos`): None = off, else the frame size kept (0 = native 256).
+    demo_frames: int | None = None
     plugins: tuple[str, ...] = ()
     executor: str = "local"
     address: str | None = None

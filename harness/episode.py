@@ -94,17 +94,23 @@ def run_episode(
     wait_steps: int = WAIT_STEPS,
     action_bounds: str = "fail",
     on_frame: Callable[[int, dict[str, Any]], None] | None = None,
+    on_step: Callable[[Observation, np.ndarray], None] | None = None,
     video_camera: str = "agentview",
     render: str = "on-demand",
 ) -> EpisodeOutcome:
-    """Run one episode; never raises for anything that happens inside it."""
+    """Run one episode; never raises for anything that happens inside it.
+
+    `on_step(observation, action)`, when given, sees every policy step's clean observation (every camera in
+    `spec.cameras + extra_cameras`, rendered at every step) and the action then sent to the simulator: the
+    demonstration recorder's view.
+    """
     started = time.perf_counter()
     layers = policy.layers()
     backbone_layer = layers[-1]
     assert isinstance(backbone_layer, BackboneLayer)
     has_guard = any(isinstance(layer, GuardLayer) for layer in layers)
     cameras = tuple(dict.fromkeys(spec.cameras + extra_cameras))
-    every_step = render == "every-step" or on_frame is not None
+    every_step = render == "every-step" or on_frame is not None or on_step is not None
     privileged = spec.privileged
     executed: list[np.ndarray] = []
     steps = 0
@@ -142,20 +148,25 @@ def run_episode(
             env.step(DUMMY_ACTION, frames=frames_for(i == wait_steps - 1))
         queue: deque[np.ndarray] = deque()
         while steps < max(context.max_steps, 0):
+            seen: Observation | None = None
             if not queue:
                 phase = "query"
-                obs = env.observation(steps, cameras, privileged)
+                obs = seen = env.observation(steps, cameras, privileged)
                 chunk = policy.act(obs, Query(step=steps, number=0))
                 queries += 1
                 queue.extend(chunk)
             elif has_guard:
                 obs = step_obs(steps)
+            if on_step is not None and seen is None:
+                seen = env.observation(steps, cameras, privileged)
             phase = "step"
             action = queue.popleft()
             if has_guard:
                 action = policy.before_execute(action, obs)
             action, was_clipped = check_action(action, action_bounds)
             clipped += int(was_clipped)
+            if on_step is not None:
+                on_step(seen, action)
             # No frames after the last step: no query will read them (a render is ~100 ms on a CPU).
             done = env.step(action, frames=frames_for(not queue and steps + 1 < context.max_steps))
             executed.append(action)

@@ -25,6 +25,7 @@ from harness.policy import BackboneLayer, Layer
 from harness.records import EpisodeRecord
 from harness.registry import build_registry
 from harness.stress_layers import build_stack
+from harness.demos.recorder import DEMO_CAMERAS, DemoRecorder, demo_path
 from harness.video import EpisodeVideo, video_path
 from stress.base import SimStressor, Stressor
 
@@ -125,6 +126,9 @@ class EpisodeRunner:
             c for s in stressors for c in getattr(s, "cameras", ()) if s.channel == "observation"
         )
         video = self._video(spec, policy)
+        demo = self._demo(spec)
+        if demo is not None:
+            extra_cameras = tuple(dict.fromkeys(extra_cameras + demo.cameras))
         started = time.perf_counter()
         try:
             env = self.env_for(spec.task_id)
@@ -144,18 +148,28 @@ class EpisodeRunner:
                 action_bounds=cfg.action_bounds,
                 render=cfg.render,
                 on_frame=video,
+                on_step=demo,
             )
         if video is not None:
             video.close()
             if video.error:
                 print(f"warning: video of {spec.stress_id} t{spec.task_id} i{spec.init_index} {spec.arm} not written: "
                       f"{video.error}", file=sys.stderr, flush=True)
+        if demo is not None:
+            demo.save(success=outcome.success, instruction=task.instruction,
+                      meta={"task": spec.task_id, "init": spec.init_index, "stress": spec.stress_id, "arm": spec.arm})
         trajectory = self._save_trajectory(spec, outcome) if cfg.save_trajectories else None
         record = self.record(spec, task.name, task.instruction, outcome, trajectory)
-        if video is not None and cfg.render != "every-step":
+        if (video is not None or demo is not None) and cfg.render != "every-step":
             # A video renders both cameras at every step (the official loop): the record says so.
             record = dataclasses.replace(record, render="every-step")
         return record
+
+    def _demo(self, spec: EpisodeSpec) -> DemoRecorder | None:
+        if self.config.demo_frames is None or self.run_dir is None:
+            return None
+        return DemoRecorder(demo_path(self.run_dir, spec.stress_id, spec.task_id, spec.init_index, spec.arm),
+                            self.config.demo_frames, DEMO_CAMERAS)
 
     def _video(self, spec: EpisodeSpec, policy: Layer) -> EpisodeVideo | None:
         """The frame writer when this episode is among the first `--video N` of its (condition, arm), else None.

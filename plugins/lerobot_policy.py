@@ -27,6 +27,8 @@ from typing import Any
 import numpy as np
 
 from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
+from harness.errors import UsageError
+from harness.frames import check_resize, resize_frame
 from harness.params import param
 from harness.rng import keyed_generator
 from plugins.checkpoint import check_device, missing_modules, resolve_device
@@ -44,6 +46,8 @@ class LeRobotParams:
         (), help="SOURCE:TARGET key renames, e.g. observation.images.image:observation.images.front (lerobot-eval --rename_map)"
     )
     query: str = param("auto", choices=("auto", "step"), help="auto: whole chunks where that is exact; step: one action per step")
+    resize: int = param(0, lo=0, hi=256, help="feed frames resized to SIZE x SIZE (area mean, exactly as `rcrm-harness "
+                        "demos --resize SIZE` exported them); 0 = the native 256x256")
 
 
 class LeRobotPolicy(Backbone):
@@ -61,6 +65,10 @@ class LeRobotPolicy(Backbone):
     def check_params(cls, params: LeRobotParams) -> None:
         inspect_folder(params.path, params.rename, params.n_action_steps)
         check_device(params.device)
+        try:
+            check_resize(params.resize)
+        except ValueError as exc:
+            raise UsageError(f"lerobot {exc}") from None
 
     def __init__(self, params: LeRobotParams) -> None:
         super().__init__(params)
@@ -102,6 +110,7 @@ class LeRobotPolicy(Backbone):
             "dtype": str(param0.dtype).replace("torch.", "") if param0 is not None else None,
             "parameters": int(sum(p.numel() for p in policy.parameters())),
             "query_mode": "step" if self.step_mode else "chunk",
+            "resize": self.params.resize or None,
             "n_action_steps": self.n_action_steps,
             "n_obs_steps": self.plan.n_obs_steps,
             "inputs": {key: camera for key, camera in self.plan.cameras.items()}
@@ -150,7 +159,7 @@ class LeRobotPolicy(Backbone):
         torch = self.torch
         out: dict[str, Any] = {}
         for key, camera in self.plan.cameras.items():
-            image = torch.from_numpy(np.ascontiguousarray(obs.images[camera]))
+            image = torch.from_numpy(np.ascontiguousarray(resize_frame(obs.images[camera], self.params.resize)))
             out[key] = image.permute(2, 0, 1).unsqueeze(0).contiguous().type(torch.float32) / 255
         if self.plan.uses_state:
             out[self._key(STATE_KEY)] = torch.from_numpy(np.asarray(obs.proprio, dtype=np.float32)).unsqueeze(0)

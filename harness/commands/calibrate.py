@@ -17,6 +17,7 @@ import json
 import sys
 from pathlib import Path
 
+from harness.commands.collection import add_collection_options, execute_run, forwarded_run_argv
 from harness.errors import UsageError
 
 DEFAULT_INITS = "40-49"
@@ -32,21 +33,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--init", default=DEFAULT_INITS, help=f"init-state indices (default {DEFAULT_INITS})")
     p.add_argument("--guard-opt", action="append", default=[], metavar="KEY=VALUE",
                    help="guard options of the recording guard (e.g. gripper_dwell=8)")
-    p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
-    p.add_argument("--max-steps", type=int, default=None, metavar="N", help="override the suite's budget")
     p.add_argument("--out", help="calibration file (default: results/calibration-<suite>-<backbone>.json)")
-    p.add_argument("--run-dir", help="where the calibration run's records go (default: next to --out, .run)")
-    p.add_argument("--resume", action="store_true", help="continue an interrupted calibration run")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count)")
-    p.add_argument("--episode-timeout", type=float, default=None, help="wall-clock seconds per episode")
-    p.add_argument("--plugin", action="append", default=[], metavar="MODULE", help="load a plugin module")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_collection_options(p)
     p.set_defaults(handler=main)
 
 
 def _run_argv(args: argparse.Namespace, run_dir: Path) -> list[str]:
     argv = ["run", "--suite", args.suite, "--backbone", args.backbone, "--init", args.init, "--stress", "none",
-            "--guard", "rcrm", "--guard-opt", "variant=record", "--seed", str(args.seed), "--out", str(run_dir)]
+            "--guard", "rcrm", "--guard-opt", "variant=record", "--out", str(run_dir), *forwarded_run_argv(args)]
     if args.tasks:
         argv += ["--tasks", args.tasks]
     for opt in args.backbone_opt:
@@ -55,24 +49,13 @@ def _run_argv(args: argparse.Namespace, run_dir: Path) -> list[str]:
         if opt.split("=", 1)[0].strip() == "variant":
             raise UsageError("--guard-opt variant: calibration always records with variant=record; drop it")
         argv += ["--guard-opt", opt]
-    if args.max_steps is not None:
-        argv += ["--max-steps", str(args.max_steps)]
-    if args.workers is not None:
-        argv += ["--workers", str(args.workers)]
-    if args.episode_timeout is not None:
-        argv += ["--episode-timeout", str(args.episode_timeout)]
-    for plugin in args.plugin:
-        argv += ["--plugin", plugin]
     return argv
 
 
 def main(args: argparse.Namespace) -> int:
-    from harness.cli import build_parser
-    from harness.commands.run import config_from_args
     from harness.guard.rcrm.calibration import collect
     from harness.records import read_records, write_text_atomic
     from harness.runner import final_records
-    from harness.session import execute
 
     if not args.suite:
         raise UsageError("--suite is required (e.g. --suite spatial)")
@@ -82,13 +65,8 @@ def main(args: argparse.Namespace) -> int:
     run_dir = Path(args.run_dir) if args.run_dir else out.with_suffix(".run")
     if out.exists() and not args.resume:
         raise UsageError(f"--out {out} exists: remove it, choose another --out, or add --resume")
-    argv = _run_argv(args, run_dir)
-    # Parse through the real `run` parser, so every run option keeps its own default and checks.
-    run_args = build_parser().parse_args(argv)
-    run_args.argv = argv
-    config, registry = config_from_args(run_args)
-    resume = bool(args.resume and run_dir.exists())
-    code = execute(argv, config, registry, run_dir, resume=resume, progress=not args.no_progress)
+    code, config, registry = execute_run(_run_argv(args, run_dir), run_dir, resume=args.resume,
+                                         progress=not args.no_progress)
     if code != 0:
         return code
     records = final_records(read_records(run_dir / "records.jsonl"))

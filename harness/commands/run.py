@@ -43,6 +43,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="render only what is read (default) or every step, as the official loop does")
     p.add_argument("--save-trajectories", action="store_true", help="write executed and proposed actions (.npz)")
     p.add_argument("--video", type=int, default=0, metavar="N", help="MP4s of the first N episodes per arm (in each stress condition)")
+    p.add_argument("--demo-frames", type=int, default=None, metavar="SIZE",
+                   help="keep every step's frames (both cameras, SIZE x SIZE; 0 = native 256), state and executed "
+                        "action in RUN_DIR/demos/ (what `rcrm-harness demos` exports); renders every step")
     p.add_argument("--plugin", action="append", default=[], metavar="MODULE",
                    help="load an unpackaged plugin module (no:NAME blocks one)")
     p.add_argument("--executor", choices=("local", "ray"), default="local")
@@ -83,6 +86,13 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
         raise UsageError(f"--max-steps {args.max_steps}: must be >= 1")
     if args.video < 0:
         raise UsageError(f"--video {args.video}: must be >= 0")
+    if args.demo_frames is not None:
+        from harness.frames import check_resize
+
+        try:
+            check_resize(args.demo_frames)
+        except ValueError as exc:
+            raise UsageError(f"--demo-frames {args.demo_frames}: {str(exc).split(': ', 1)[1]}") from None
     if args.address and args.executor != "ray":
         raise UsageError("--address needs --executor ray")
     conditions = stress_conditions(
@@ -110,6 +120,7 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
         render=args.render,
         save_trajectories=args.save_trajectories,
         video=args.video,
+        demo_frames=args.demo_frames,
         plugins=tuple(args.plugin),
         executor=args.executor,
         address=args.address,

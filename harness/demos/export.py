@@ -1,0 +1,114 @@
+"""Demonstrations of a finished run -> a LeRobot dataset (LeRobot's own writer, its current format).
+
+The keys are those of LeRobot's LIBERO datasets, so `lerobot-train` and `--backbone lerobot` need no rename:
+`observation.images.image` (agentview), `observation.images.image2` (wrist), `observation.state` (8-D: eef position,
+axis-angle, gripper qpos), `action` (7-D), `task` (the instruction), at LIBERO's 20 fps. Images are stored as images
+(not video), so training reads them without a video decoder. What the export did (resize, source run, which
+episodes were kept and why) is written to `meta/rcrm_harness.json` inside the dataset.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from harness.demos.recorder import DEMO_CAMERAS, demo_path, load_demo
+from harness.records import EpisodeRecord
+
+FPS = 20  # LIBERO's control frequency, and the fps of LeRobot's LIBERO datasets
+IMAGE_KEYS = {"agentview": "observation.images.image", "robot0_eye_in_hand": "observation.images.image2"}
+STATE_NAMES = ["eef_x", "eef_y", "eef_z", "eef_axis_angle_x", "eef_axis_angle_y", "eef_axis_angle_z",
+               "gripper_qpos_left", "gripper_qpos_right"]
+ACTION_NAMES = ["dx", "dy", "dz", "droll", "dpitch", "dyaw", "gripper"]
+METADATA_FILE = "meta/rcrm_harness.json"
+
+
+@dataclass
+class ExportSummary:
+    kept: list[dict[str, Any]] = field(default_factory=list)
+    failed: list[dict[str, Any]] = field(default_factory=list)
+    errors: list[dict[str, Any]] = field(default_factory=list)
+    frames: int = 0
+
+    def line(self) -> str:
+        return (f"{len(self.kept)} episodes ({self.frames} frames) kept, {len(self.failed)} failed and "
+                f"{len(self.errors)} with errors left out")
+
+
+def features(size: int) -> dict[str, Any]:
+    side = size or 256
+    image = {"dtype": "image", "shape": (side, side, 3), "names": ["height", "width", "channels"]}
+    return {
+        IMAGE_KEYS["agentview"]: dict(image),
+        IMAGE_KEYS["robot0_eye_in_hand"]: dict(image),
+        "observation.state": {"dtype": "float32", "shape": (8,), "names": STATE_NAMES},
+        "action": {"dtype": "float32", "shape": (7,), "names": ACTION_NAMES},
+    }
+
+
+def export(records: list[EpisodeRecord], run_dir: Path, out: Path, *, size: int, repo_id: str,
+           keep_failed: bool = False, meta: dict[str, Any] | None = None) -> ExportSummary:
+    """Write the dataset at `out` (rebuilt from the run's saved episodes, so a resumed run exports the same)."""
+    import datasets
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    datasets.disable_progress_bars()  # one progress bar (the run's) is enough; "Map" bars per episode are noise
+
+    if out.exists():
+        shutil.rmtree(out)
+    summary = ExportSummary()
+    dataset = LeRobotDataset.create(repo_id=repo_id, fps=FPS, features=features(size), root=out, robot_type="panda",
+                                    use_videos=False)
+    try:
+        for r in sorted(records, key=lambda r: (r.task_id, r.init_index, r.stress_id, r.arm)):
+            info = {"task": r.task_id, "init": r.init_index, "stress": r.stress_id, "steps": r.steps}
+            if r.error is not None:
+                summary.errors.append({**info, "error": r.error.get("type")})
+                continue
+            if not r.success and not keep_failed:
+                summary.failed.append(info)
+                continue
+            demo = load_demo(demo_path(run_dir, r.stress_id, r.task_id, r.init_index, r.arm))
+            if demo["size"] != size:
+                raise ValueError(f"episode t{r.task_id} i{r.init_index} was recorded at size {demo['size']}, not {size}")
+            for t in range(len(demo["action"])):
+                frame = {IMAGE_KEYS[c]: demo["frames"][c][t] for c in DEMO_CAMERAS}
+                frame["observation.state"] = demo["state"][t]
+                frame["action"] = demo["action"][t]
+                frame["task"] = demo["instruction"]
+                dataset.add_frame(frame)
+            dataset.save_episode()
+            summary.kept.append({**info, "success": bool(r.success), "episode_index": len(summary.kept)})
+            summary.frames += len(demo["action"])
+    finally:
+        dataset.finalize()
+    # LeRobot's image writer leaves its (now empty) staging folders behind: they are not part of the dataset
+    staging = out / "images"
+    if staging.is_dir() and not any(p.is_file() for p in staging.rglob("*")):
+        shutil.rmtree(staging)
+    doc = {
+        "format": "LeRobotDataset written by rcrm-harness demos",
+        "resize": size or None,
+        "resize_method": "area mean over whole pixel blocks (harness.frames.resize_frame)" if size else None,
+        "image_rotation": "180 degrees, as every LIBERO backbone sees its frames",
+        "fps": FPS,
+        "kept": summary.kept,
+        "failed_left_out": [] if keep_failed else summary.failed,
+        "errors_left_out": summary.errors,
+        **(meta or {}),
+    }
+    (out / METADATA_FILE).write_text(json.dumps(doc, indent=1, default=_json_default) + "\n")
+    return summary
+
+
+def _json_default(x: Any) -> Any:
+    if isinstance(x, (np.integer, np.floating)):
+        return x.item()
+    if isinstance(x, Path):
+        return str(x)
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
