@@ -68,13 +68,21 @@ def _generated(rng: np.random.Generator, episodes: int):
 
 def test_a_failure_predictor_learns_a_known_rule_and_is_calibrated(tmp_path):
     rng = np.random.default_rng(11)
-    rows, truth = _generated(rng, 600)
+    rows, truth = _generated(rng, 1500)
     fitted = fit_channels(label(rows), np.random.default_rng(3), heldout=0.3, epochs=400)
     m = fitted.card["metrics"]
-    assert m["heldout_episodes"] == 180 and m["train_episodes"] == 420
+    assert (m["train_episodes"], m["calibration_episodes"], m["test_episodes"]) == (1050, 225, 225)
     assert m["auc"] > 0.85  # the rule is learnable: the Bayes AUC of this world is about 0.92
     assert m["brier"] < m["brier_base_rate"] - 0.05
-    assert m["ece"] < 0.06
+    assert m["ece"] < 0.12  # 225 test episodes: the card's ECE carries sampling noise of several points
+    # calibration against the truth, on a fresh sample of the same world: rho is the failure probability
+    fresh, truth_fresh = _generated(np.random.default_rng(99), 2000)
+    x = np.stack([t.features for t in fresh])
+    rho = fitted.neural(x)
+    p_true = np.array([truth_fresh[t.episode] for t in fresh])
+    failed = np.array([0.0 if t.success else 1.0 for t in fresh])
+    assert np.mean(np.abs(rho - p_true)) < 0.05
+    assert expected_calibration_error(rho, failed) < 0.05
     # V ranks decisions of one context by their centered labels (higher for the states that lead to success)
     assert m["value_ranking_accuracy"] > 0.65
     paths = fitted.save(tmp_path / "model")

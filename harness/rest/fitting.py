@@ -6,7 +6,8 @@
 - value channel V(s') (inputs "next_state"): an MLP regression on the centered labels.
 
 Held-out data are whole episodes (a transition's neighbours in the same episode share its outcome: splitting inside
-an episode would leak it). Metrics: Brier score and expected calibration error of rho against the held-out failure
+an episode would leak it), split in two: the calibration episodes fit Platt's scaling, the test episodes measure
+(metrics on the data a calibration was fitted on would flatter it). Metrics: Brier score and expected calibration error of rho against the held-out failure
 rate, the base-rate Brier score to beat, AUC of rho; for V, the pairwise ranking accuracy on held-out transitions of
 one context with different labels.
 """
@@ -25,14 +26,16 @@ from harness.guard.rcrm.mlp import NumpyMLP, fit_mlp
 from harness.rest.labels import Labelled
 
 
-def split_episodes(episodes: list[str], heldout: float, rng: np.random.Generator) -> tuple[set[str], set[str]]:
+def split_episodes(episodes: list[str], heldout: float,
+                   rng: np.random.Generator) -> tuple[set[str], set[str], set[str]]:
+    """(train, calibration, test) episodes; the held-out share is split evenly between calibration and test."""
     eps = sorted(set(episodes))
-    if len(eps) < 2:
-        raise ValueError(f"need at least 2 episodes to hold some out, got {len(eps)}")
-    n_out = min(len(eps) - 1, max(1, int(round(heldout * len(eps)))))
-    order = rng.permutation(len(eps))
-    out = {eps[i] for i in order[:n_out]}
-    return set(eps) - out, out
+    if len(eps) < 3:
+        raise ValueError(f"need at least 3 episodes (train, calibration, test), got {len(eps)}")
+    n_out = min(len(eps) - 1, max(2, int(round(heldout * len(eps)))))
+    order = [eps[i] for i in rng.permutation(len(eps))]
+    n_cal = n_out // 2
+    return set(order[n_out:]), set(order[:n_cal]), set(order[n_cal:n_out])
 
 
 def platt(z: np.ndarray, y: np.ndarray, iters: int = 200) -> tuple[float, float]:
@@ -137,8 +140,9 @@ def fit_channels(rows: list[Labelled], rng: np.random.Generator, *, heldout: flo
     """Both channels from labelled transitions, with held-out metrics in the model card."""
     if not rows:
         raise ValueError("no labelled transitions to fit on")
-    train_eps, test_eps = split_episodes([r.transition.episode for r in rows], heldout, rng)
+    train_eps, cal_eps, test_eps = split_episodes([r.transition.episode for r in rows], heldout, rng)
     tr = [r for r in rows if r.transition.episode in train_eps]
+    ca = [r for r in rows if r.transition.episode in cal_eps]
     te = [r for r in rows if r.transition.episode in test_eps]
 
     def arrays(part: list[Labelled]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -149,17 +153,18 @@ def fit_channels(rows: list[Labelled], rng: np.random.Generator, *, heldout: flo
         return x, s, fail, lab
 
     x_tr, s_tr, f_tr, l_tr = arrays(tr)
+    x_ca, _, f_ca, _ = arrays(ca)
     x_te, s_te, f_te, l_te = arrays(te)
     raw = fit_mlp(x_tr, f_tr, rng, hidden=hidden, output="sigmoid", inputs="features", epochs=epochs)
-    a, b = platt(logit_of(raw, x_te), f_te)
+    a, b = platt(logit_of(raw, x_ca), f_ca)
     neural = calibrated(raw, a, b)
     value = fit_mlp(s_tr, l_tr, rng, hidden=hidden, output="linear", inputs="next_state", epochs=epochs, lr=0.1)
     rho = neural(x_te)
     base = float(f_tr.mean())
     metrics = {
-        "train_episodes": len(train_eps), "heldout_episodes": len(test_eps),
-        "train_transitions": len(tr), "heldout_transitions": len(te),
-        "heldout_failure_rate": float(f_te.mean()),
+        "train_episodes": len(train_eps), "calibration_episodes": len(cal_eps), "test_episodes": len(test_eps),
+        "train_transitions": len(tr), "calibration_transitions": len(ca), "test_transitions": len(te),
+        "test_failure_rate": float(f_te.mean()),
         "brier": brier(rho, f_te), "brier_base_rate": brier(np.full_like(f_te, base), f_te),
         "ece": expected_calibration_error(rho, f_te), "auc": auc(rho, f_te),
         "brier_uncalibrated": brier(raw(x_te), f_te),
