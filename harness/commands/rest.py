@@ -65,8 +65,6 @@ def _round_argv(args: argparse.Namespace, run_dir: Path, round_: int, previous: 
 
 
 def main(args: argparse.Namespace) -> int:
-    import numpy as np
-
     from harness.guard.rcrm.centering import ContextCenter
     from harness.records import read_records
     from harness.rest.collect import transitions_of
@@ -130,7 +128,6 @@ def main(args: argparse.Namespace) -> int:
               f"V ranking accuracy {ranking} -> {folder}", file=sys.stderr)
         previous = folder
     (out / "rest.json").write_text(json.dumps({"rounds": rounds}, indent=1, default=_default) + "\n")
-    del np
     return 0
 
 
