@@ -107,6 +107,11 @@ class Backbone(abc.ABC):
     Params: ClassVar[type] = NoParams
     # The extra to install (`pip install rcrm-harness[<extra>]`) when its imports are missing; None = always present.
     extra: ClassVar[str | None] = None
+    # True when `act` draws a random sample (diffusion, flow matching, a sampled latent or code): a guard's re-query
+    # then calls the backbone again for a fresh sample. False: `act` is a function of its input, so a re-query with
+    # the loop's input is answered with the loop's chunk (no compute). An instance may set it in `load()` when it
+    # depends on the checkpoint.
+    stochastic: bool = False
 
     def __init__(self, params: Any) -> None:
         self.params = params
@@ -115,6 +120,13 @@ class Backbone(abc.ABC):
     def available(cls) -> str | None:
         """None when the backbone can load here, else one line saying what to install."""
         return None
+
+    @classmethod
+    def suite_facts(cls, params: Any, suite: str) -> dict[str, Any]:
+        """What this backbone fixes for a suite before episode one (OpenVLA-OFT: the statistics key it
+        un-normalises with); checked in the parent, written into the manifest's protocol and every record. Raise
+        `UsageError` when the backbone cannot run that suite as configured."""
+        return {}
 
     def load(self) -> None:
         """Heavy initialisation (weights, devices); called once per worker, before any episode."""

@@ -76,7 +76,7 @@ class RunConfig:
     workers: int = 1
     episode_timeout: float | None = None
     retries: int = 1
-    action_bounds: str = "fail"
+    action_bounds: str = "pass"
     render: str = "on-demand"
     save_trajectories: bool = False
     video: int = 0
@@ -85,6 +85,9 @@ class RunConfig:
     address: str | None = None
     # Overrides the suite's official budget (short horizons for wiring tests); recorded in the protocol.
     max_steps: int | None = None
+    # `inits` index the suite's official init states, or fresh placements of this seed (harness.init_source).
+    init_source: str = "official"
+    init_seed: int | None = None
 
     @property
     def arms(self) -> tuple[str, ...]:

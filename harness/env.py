@@ -7,6 +7,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from harness.backbone import Observation
+from harness.init_source import FreshPlacement
 
 
 class TaskEnv(Protocol):
@@ -20,7 +21,8 @@ class TaskEnv(Protocol):
 
     def prepare(self, cameras: tuple[str, ...], every_step: bool) -> None: ...
 
-    def reset(self, init_state: np.ndarray, init_index: int | None = None) -> None: ...
+    def reset(self, init_state: "np.ndarray | FreshPlacement", init_index: int | None = None) -> None:
+        """Reset to `init_state`; a `FreshPlacement` is sampled by the env's own reset (suites that support it)."""
 
     def step(self, action: np.ndarray, frames: tuple[str, ...]) -> bool: ...
 

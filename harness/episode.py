@@ -32,7 +32,11 @@ from stress.base import SimStressor
 WAIT_STEPS = 10  # OFT run_libero_eval.py: num_steps_wait = 10
 ACTION_LOW = -1.0
 ACTION_HIGH = 1.0
-BOUNDS_POLICIES = ("fail", "clip")
+# "pass" (the official loop): an action outside [-1, 1] goes to robosuite unchanged, which clips it (the OSC
+# controller's `scale_action` clips each arm axis, the gripper reads only the sign), and the record counts it.
+# "fail" is an opt-in departure: the episode ends with `BadAction` at the first such action.
+BOUNDS_POLICIES = ("pass", "fail")
+OFFICIAL_BOUNDS = "pass"
 
 
 class BadAction(Exception):
@@ -51,7 +55,8 @@ class EpisodeOutcome:
     actions_digest: str
     wall_s: float
     backbone_s: float
-    clipped_actions: int
+    out_of_bounds_actions: int
+    channel_redraws: int = 0
     stress: list[dict[str, Any]] = field(default_factory=list)
     guard: dict[str, Any] | None = None
     proposals: list[tuple[int, int, np.ndarray]] = field(default_factory=list)
@@ -64,7 +69,9 @@ def actions_digest(executed: np.ndarray) -> str:
 
 
 def check_action(action: Any, bounds: str) -> tuple[np.ndarray, bool]:
-    """Return the action to send and whether it was clipped, or raise `BadAction` naming what is wrong."""
+    """Return the action to send and whether it lies outside [-1, 1], or raise `BadAction` naming what is wrong.
+
+    Non-finite actions fail under every policy: robosuite would carry the NaN into the simulator state."""
     a = np.asarray(action, dtype=np.float64)
     if a.shape != (ACTION_DIM,):
         raise BadAction(f"action has shape {a.shape}; expected ({ACTION_DIM},)")
@@ -75,9 +82,10 @@ def check_action(action: Any, bounds: str) -> tuple[np.ndarray, bool]:
         if bounds == "fail":
             raise BadAction(
                 f"action outside [-1, 1] on axes {np.flatnonzero(outside).tolist()}: "
-                f"{np.array2string(a, precision=4)} (use --action-bounds clip to clip, as robosuite itself would)"
+                f"{np.array2string(a, precision=4)} (--action-bounds fail; the default `pass` hands it to robosuite, "
+                f"which clips it, as the official loop does)"
             )
-        return np.clip(a, ACTION_LOW, ACTION_HIGH), True
+        return a, True
     return a, False
 
 
@@ -92,7 +100,7 @@ def run_episode(
     sim_stressors: Sequence[SimStressor] = (),
     extra_cameras: tuple[str, ...] = (),
     wait_steps: int = WAIT_STEPS,
-    action_bounds: str = "fail",
+    action_bounds: str = OFFICIAL_BOUNDS,
     on_frame: Callable[[int, dict[str, Any]], None] | None = None,
     video_camera: str = "agentview",
     render: str = "on-demand",
@@ -109,7 +117,7 @@ def run_episode(
     executed: list[np.ndarray] = []
     steps = 0
     queries = 0
-    clipped = 0
+    out_of_bounds = 0
     success = False
     error: dict[str, str] | None = None
     phase = "reset"
@@ -154,8 +162,8 @@ def run_episode(
             action = queue.popleft()
             if has_guard:
                 action = policy.before_execute(action, obs)
-            action, was_clipped = check_action(action, action_bounds)
-            clipped += int(was_clipped)
+            action, outside = check_action(action, action_bounds)
+            out_of_bounds += int(outside)
             # No frames after the last step: no query will read them (a render is ~100 ms on a CPU).
             done = env.step(action, frames=frames_for(not queue and steps + 1 < context.max_steps))
             executed.append(action)
@@ -205,7 +213,8 @@ def run_episode(
         actions_digest=actions_digest(executed_arr),
         wall_s=time.perf_counter() - started,
         backbone_s=backbone_layer.backbone_seconds,
-        clipped_actions=clipped,
+        out_of_bounds_actions=out_of_bounds,
+        channel_redraws=backbone_layer.redraws,
         stress=stress,
         guard=guard,
         proposals=list(backbone_layer.proposals),

@@ -12,6 +12,7 @@ from typing import Any
 
 import harness
 from harness.config import Resolved, RunConfig
+from harness import init_source
 from harness.episode import WAIT_STEPS
 from harness.registry import Registry
 
@@ -84,16 +85,19 @@ def protocol(config: RunConfig, resolved: Resolved, versions: dict[str, str | No
         "wait_steps": WAIT_STEPS,
         "tasks": list(config.tasks),
         "inits": list(config.inits),
+        "init_source": init_source.describe(config.init_source, config.init_seed),
         "seed": config.seed,
         "backbone": resolved.backbone_entry.name,
         "backbone_version": resolved.backbone_entry.cls.version,
         "backbone_opts": dict(config.backbone_opts),
+        "backbone_facts": resolved.backbone_entry.cls.suite_facts(resolved.backbone_params, suite.name),
         "stress": {c.stress_id: resolved.describe_stress(c) for c in config.conditions},
         "guard": config.guard,
         "guard_version": resolved.guard_entry.cls.version if resolved.guard_entry else None,
         "guard_opts": dict(config.guard_opts),
         "calibration": config.calibration,
         "action_bounds": config.action_bounds,
+        "official_action_bounds": config.action_bounds == "pass",
         "versions": {k: versions.get(k) for k in PROTOCOL_VERSION_KEYS},
     }
 

@@ -1,17 +1,17 @@
 """The policy stack: backbone, stress layers and guard share one small protocol and nest like wrappers.
 
-    Guard< ActionStress< ObservationStress< InstructionStress< Backbone > > > >
+    ObservationStress< Guard< ActionStress< InstructionStress< Backbone > > > >
 
-The episode loop talks only to the outermost layer: `reset(instruction, context)` once, `act(obs, query)` when its
-action queue is empty, `before_execute(action, obs)` and `observe(action, obs)` around each `env.step`. A layer
-that has nothing to do for a call passes it inward, so the identity guard is a pure pass-through (an A/A test).
+(`harness.stress_layers.build_stack` builds it and says why each layer sits where it does.) The episode loop talks
+only to the outermost layer: `reset(instruction, context)` once, `act(obs, query)` when its action queue is empty,
+`before_execute(action, obs)` and `observe(action, obs)` around each `env.step`. A layer that has nothing to do for
+a call passes it inward, so the identity guard is a pure pass-through (an A/A test).
 """
 
 from __future__ import annotations
 
 import hashlib
 import time
-from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -75,11 +75,14 @@ class Layer:
 class BackboneLayer(Layer):
     """The innermost layer: calls the backbone, checks the chunk's shape, counts queries, keeps proposals.
 
-    A guard's re-query (number >= 1) whose backbone input is the same as the loop's own query at that step (the
-    cameras the backbone reads, and the proprio when it reads it) gets the chunk that query returned, without
-    calling the backbone again: a re-query re-draws the stressed channels, and a backbone with per-episode memory
-    (a phase machine, an action queue) must not see one observation twice. A backbone that samples and wants every
-    re-query to be a fresh sample sets the class attribute `requery_resamples = True`.
+    A guard's re-query (number >= 1) of a deterministic backbone whose input is the same as the loop's own query
+    at that step (the cameras the backbone reads, and the proprio when it reads it) gets the chunk that query
+    returned, without calling the backbone: calling it again would return the same chunk at the same cost, and a
+    backbone with per-episode memory (a phase machine, an action queue) must not see one observation twice. Such a
+    re-query is a *channel re-draw* (only the stressed channels draw again; counted in `redraws`). A backbone that
+    declares `stochastic = True` (it samples: diffusion, flow matching, a sampled latent or code) is called again
+    on every re-query, a fresh sample; every call, the loop's and the guard's, is counted in `queries`: the
+    compute a deployment pays.
     """
 
     kind = "backbone"
@@ -90,15 +93,17 @@ class BackboneLayer(Layer):
         self.keep_proposals = keep_proposals
         self.instruction_given: str | None = None
         self.queries = 0
+        self.redraws = 0
         self.backbone_seconds = 0.0
         self.proposals: list[tuple[int, int, np.ndarray]] = []
-        self._resamples = bool(getattr(backbone, "requery_resamples", False))
+        self._resamples = bool(backbone.stochastic)
         self._spec = None if self._resamples else backbone.spec()
         self._last: tuple[int, bytes, np.ndarray] | None = None
 
     def reset(self, instruction: str, context: EpisodeContext) -> None:
         self.instruction_given = instruction
         self.queries = 0
+        self.redraws = 0
         self.backbone_seconds = 0.0
         self.proposals = []
         self._last = None
@@ -119,6 +124,7 @@ class BackboneLayer(Layer):
         last = self._last
         if query.number > 0 and last is not None and last[0] == query.step and last[1] == key:
             chunk = last[2]
+            self.redraws += 1
         else:
             started = time.perf_counter()
             raw = self.backbone.act(obs)
@@ -154,11 +160,3 @@ class ReportingLayer(Layer):
 
     def report(self) -> Any:
         return None
-
-
-def build_stack(backbone_layer: BackboneLayer, wrappers: Sequence[Callable[[Layer], Layer]]) -> Layer:
-    """Nest `wrappers` around the backbone, innermost first."""
-    layer: Layer = backbone_layer
-    for wrap in wrappers:
-        layer = wrap(layer)
-    return layer

@@ -56,14 +56,26 @@ class EpisodeRecord:
     max_steps: int
     wait_steps: int
     policy_queries: int
+    # Backbone calls (the loop's and a guard's re-queries that ran the backbone): the compute a deployment pays.
     backbone_queries: int
     wall_s: float
     backbone_s: float
     error: dict[str, str] | None
     pair_key: str
     actions_digest: str
-    clipped_actions: int = 0
+    # Actions outside [-1, 1] handed to the env (robosuite clips them, as in the official loop).
+    out_of_bounds_actions: int = 0
+    # A guard's re-queries of a deterministic backbone answered with the loop's chunk (only the stressed channels
+    # drew again; no backbone compute).
+    channel_redraws: int = 0
     attempt: int = 1
+    # "official" init states or "fresh" placements of `init_seed` (harness.init_source); `init_index` is in that space.
+    init_source: str = "official"
+    init_seed: int | None = None
+    # The scene is one the run's guard calibration was fitted on: the pair evaluates on calibration data.
+    calibration_overlap: bool = False
+    # What the backbone fixed for this suite before episode one (`Backbone.suite_facts`; OFT: its statistics key).
+    backbone_facts: dict[str, Any] = field(default_factory=dict)
     render: str = "on-demand"
     stress: list[dict[str, Any]] = field(default_factory=list)
     guard_report: dict[str, Any] | None = None
@@ -126,7 +138,8 @@ _TYPES: dict[str, tuple[type, ...]] = {
     "backbone": (str,), "backbone_version": (str,), "privileged": (bool,), "stress_id": (str,), "success": (bool,),
     "steps": (int,), "max_steps": (int,), "wait_steps": (int,), "policy_queries": (int,), "backbone_queries": (int,),
     "wall_s": (int, float), "backbone_s": (int, float), "error": (dict, type(None)), "pair_key": (str,),
-    "actions_digest": (str,), "clipped_actions": (int,), "attempt": (int,), "render": (str,), "stress": (list,),
+    "actions_digest": (str,), "out_of_bounds_actions": (int,), "channel_redraws": (int,), "attempt": (int,), "init_source": (str,), "init_seed": (int, type(None)),
+    "calibration_overlap": (bool,), "backbone_facts": (dict,), "render": (str,), "stress": (list,),
     "guard_report": (dict, type(None)), "trajectory": (str, type(None)), "type": (str,), "schema_version": (int,),
 }
 
@@ -136,6 +149,9 @@ def record_from_dict(d: Any) -> EpisodeRecord:
         raise RecordError("not a JSON object")
     if d.get("type") != RECORD_TYPE:
         raise RecordError(f"type must be {RECORD_TYPE!r}, got {d.get('type')!r}")
+    if "clipped_actions" in d and "out_of_bounds_actions" not in d:
+        # Written before `--action-bounds pass`: the count of out-of-bounds actions under the old `clip` policy.
+        d = {("out_of_bounds_actions" if k == "clipped_actions" else k): v for k, v in d.items()}
     if d.get("schema_version") != SCHEMA_VERSION:
         raise RecordError(f"schema_version {d.get('schema_version')!r} is not {SCHEMA_VERSION} (written by another version)")
     missing = [n for n in _REQUIRED if n not in d]

@@ -27,7 +27,8 @@ from typing import Any
 from harness.config import RunConfig
 from harness.render_threads import configure_render_threads
 from harness.records import EpisodeRecord, RecordWriter, read_records, record_from_json, write_records_atomic
-from harness.worker import EpisodeRunner, EpisodeSpec, build_record, failed_outcome, guard_label
+from harness.init_source import init_key
+from harness.worker import EpisodeRunner, EpisodeSpec, build_record, calibration_episodes, failed_outcome, guard_label
 
 RETRYABLE_ERRORS = ("WorkerCrashed",)
 
@@ -309,6 +310,9 @@ def _error_record(
         backbone_version=resolved.backbone_entry.cls.version,
         privileged=privileged,
         guard=guard,
+        calibration_overlap=init_key(suite.name, spec.task_id, config.init_source, spec.init_index,
+                                     config.init_seed) in calibration_episodes(resolved),
+        backbone_facts=resolved.backbone_entry.cls.suite_facts(resolved.backbone_params, suite.name),
     )
 
 

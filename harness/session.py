@@ -135,6 +135,7 @@ def execute(
     )
     if config.guard == "rcrm":
         print(f"rcrm-harness: RCRM-Guard calibration: {calibration_label(config.calibration)}", file=sys.stderr)
+    warn_calibration_overlap(resolved, suite.name)
     from harness.records import RecordWriter
 
     bar = Progress(total=len(todo), enabled=progress, arms=config.arms)
@@ -185,11 +186,31 @@ def print_summary(summary: dict[str, Any], run_dir: Path) -> None:
     print(f"records: {run_dir / 'records.jsonl'}", file=sys.stderr)
 
 
+def warn_calibration_overlap(resolved: Resolved, suite: str) -> int:
+    """Before episode one: say how many of the run's scenes the guard's calibration was fitted on (their records
+    carry `calibration_overlap: true`). Returns that number."""
+    from harness.init_source import init_key
+    from harness.worker import calibration_episodes
+
+    fitted = calibration_episodes(resolved)
+    config = resolved.config
+    overlap = [(t, i) for t in config.tasks for i in config.inits
+               if init_key(suite, t, config.init_source, i, config.init_seed) in fitted]
+    if overlap:
+        t, i = overlap[0]
+        print(f"warning: {len(overlap)} of this run's {len(config.tasks) * len(config.inits)} scenes are episodes the "
+              f"guard's calibration was fitted on (first: task {t}, init {i}); their pairs evaluate on calibration "
+              f"data and are marked calibration_overlap in the records. Calibrate on fresh placements "
+              f"(`rcrm-harness calibrate --init fresh:10`) or evaluate on other init states.", file=sys.stderr)
+    return len(overlap)
+
+
 def calibration_label(path: str | None) -> str:
     from harness.guard.rcrm.shipped import SHIPPED_DIR
 
     if path is None:
         return "none (rule channel only; `rcrm-harness calibrate` writes one)"
     if Path(path).parent == SHIPPED_DIR:
-        return f"shipped with rcrm-harness ({Path(path).name}: clean init states 40-49; --calibration none to drop it)"
+        return (f"shipped with rcrm-harness ({Path(path).name}: clean fresh placements, none of the official init "
+                f"states; --calibration none to drop it)")
     return path

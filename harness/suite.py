@@ -28,6 +28,8 @@ class Suite(abc.ABC):
     max_steps: ClassVar[int]
     max_steps_source: ClassVar[str] = ""
     init_states_per_task: ClassVar[int] = 50
+    # Whether its envs can sample a fresh placement (`harness.init_source.FreshPlacement`) for `--init fresh:N`.
+    fresh_placements: ClassVar[bool] = False
 
     @abc.abstractmethod
     def task_count(self) -> int: ...

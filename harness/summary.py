@@ -94,6 +94,11 @@ def arm_summary(records: list[EpisodeRecord], confidence: float = DEFAULT_CONFID
         "per_task": {str(t): {**_counts(v, confidence), "task_name": v[0].task_name} for t, v in sorted(per_task.items())},
         "policy_queries_mean": _mean([r.policy_queries for r in records]),
         "backbone_queries_mean": _mean([r.backbone_queries for r in records]),
+        # backbone_queries counts backbone calls (compute paid); channel re-draws cost no backbone call.
+        "backbone_calls_mean": _mean([r.backbone_queries for r in records]),
+        "channel_redraws_mean": _mean([r.channel_redraws for r in records]),
+        "out_of_bounds_actions": sum(r.out_of_bounds_actions for r in records),
+        "episodes_out_of_bounds": sum(r.out_of_bounds_actions > 0 for r in records),
         "steps_mean": _mean([r.steps for r in records]),
         "wall_s_mean": _mean([r.wall_s for r in records]),
         "privileged": any(r.privileged for r in records),
@@ -158,6 +163,8 @@ def paired_summary(
     out["cost"] = {
         "backbone_queries_per_episode": _diff(_mean([r.backbone_queries for r in g_recs]),
                                               _mean([r.backbone_queries for r in u_recs])),
+        "channel_redraws_per_episode": _diff(_mean([r.channel_redraws for r in g_recs]),
+                                             _mean([r.channel_redraws for r in u_recs])),
         "wall_s_per_episode": _diff(_mean([r.wall_s for r in g_recs]), _mean([r.wall_s for r in u_recs])),
     }
     return out

@@ -21,6 +21,7 @@ from harness.config import Resolved, RunConfig, StressCondition, resolve
 from harness.env import TaskEnv
 from harness.episode import WAIT_STEPS, EpisodeOutcome, actions_digest, run_episode
 from harness.guard.base import GuardLayer
+from harness.init_source import OFFICIAL, FreshPlacement, init_key, init_token, placement_seed
 from harness.policy import BackboneLayer, Layer
 from harness.records import EpisodeRecord
 from harness.registry import build_registry
@@ -45,8 +46,9 @@ class EpisodeSpec:
         return (self.task_id, self.init_index, self.stress_id, self.arm)
 
 
-def pair_key(suite: str, task_id: int, init_index: int, seed: int, stress_id: str) -> str:
-    return f"{suite}|t{task_id}|i{init_index}|s{seed}|{stress_id}"
+def pair_key(suite: str, task_id: int, init_index: int, seed: int, stress_id: str, init_source: str = OFFICIAL,
+             init_seed: int | None = None) -> str:
+    return f"{suite}|t{task_id}|{init_token(init_source, init_index, init_seed)}|s{seed}|{stress_id}"
 
 
 class EpisodeRunner:
@@ -62,10 +64,12 @@ class EpisodeRunner:
         self.backbone = self.resolved.backbone_entry.cls(self.resolved.backbone_params)
         self.backbone.load()
         self.spec = self.backbone.spec()
+        self.backbone_facts = type(self.backbone).suite_facts(self.resolved.backbone_params, self.suite.name)
         self.guard = None
         if self.resolved.guard_entry is not None:
             self.guard = self.resolved.guard_entry.cls(self.resolved.guard_params)
             self.guard.load(config.calibration)
+        self.calibration_episodes = calibration_episodes(self.resolved)
         self.max_envs = max_envs
         self.envs: dict[int, TaskEnv] = {}
         self.env_constructions = 0
@@ -128,7 +132,7 @@ class EpisodeRunner:
         started = time.perf_counter()
         try:
             env = self.env_for(spec.task_id)
-            init_state = suite.init_states(spec.task_id)[spec.init_index]
+            init_state = self.init_state(spec)
         except Exception as exc:  # noqa: BLE001 - an env that cannot be built is this episode's failure
             outcome = failed_outcome(type(exc).__name__, str(exc), "env", time.perf_counter() - started)
         else:
@@ -156,6 +160,13 @@ class EpisodeRunner:
             # A video renders both cameras at every step (the official loop): the record says so.
             record = dataclasses.replace(record, render="every-step")
         return record
+
+    def init_state(self, spec: EpisodeSpec) -> np.ndarray | FreshPlacement:
+        cfg = self.config
+        if cfg.init_source == OFFICIAL:
+            return self.suite.init_states(spec.task_id)[spec.init_index]
+        seed = placement_seed(self.suite.name, spec.task_id, spec.init_index, cfg.init_seed or 0)
+        return FreshPlacement(spec.init_index, seed)
 
     def _video(self, spec: EpisodeSpec, policy: Layer) -> EpisodeVideo | None:
         """The frame writer when this episode is among the first `--video N` of its (condition, arm), else None.
@@ -191,7 +202,14 @@ class EpisodeRunner:
             privileged=bool(self.spec.privileged or (guarded and self.guard.privileged)),
             guard=guard_label(self.guard.name, self.guard.params) if guarded else None,
             trajectory=trajectory,
+            calibration_overlap=self._calibration_overlap(spec),
+            backbone_facts=self.backbone_facts,
         )
+
+    def _calibration_overlap(self, spec: EpisodeSpec) -> bool:
+        cfg = self.config
+        return init_key(self.suite.name, spec.task_id, cfg.init_source, spec.init_index, cfg.init_seed) in \
+            self.calibration_episodes
 
     def _save_trajectory(self, spec: EpisodeSpec, outcome: EpisodeOutcome) -> str | None:
         if self.run_dir is None:
@@ -210,6 +228,14 @@ class EpisodeRunner:
         np.savez_compressed(tmp, **arrays)
         os.replace(tmp, folder / name)
         return f"trajectories/{name}"
+
+
+def calibration_episodes(resolved: Resolved) -> frozenset[str]:
+    """The scenes (`harness.init_source.init_key`) the run's guard calibration was fitted on, as its guard reads them
+    from the file; empty without a guard, a calibration, or a guard that cannot tell."""
+    if resolved.guard_entry is None or not resolved.config.calibration:
+        return frozenset()
+    return frozenset(resolved.guard_entry.cls.calibration_episodes(resolved.config.calibration))
 
 
 def guard_label(name: str, params: Any) -> str:
@@ -233,6 +259,8 @@ def build_record(
     privileged: bool,
     guard: str | None,
     trajectory: str | None = None,
+    calibration_overlap: bool = False,
+    backbone_facts: dict[str, Any] | None = None,
 ) -> EpisodeRecord:
     """The one place an episode record is made, for finished episodes and for those a worker never reported."""
     return EpisodeRecord(
@@ -259,9 +287,15 @@ def build_record(
         wall_s=round(outcome.wall_s, 4),
         backbone_s=round(outcome.backbone_s, 4),
         error=outcome.error,
-        pair_key=pair_key(suite_name, spec.task_id, spec.init_index, config.seed, spec.stress_id),
+        pair_key=pair_key(suite_name, spec.task_id, spec.init_index, config.seed, spec.stress_id, config.init_source,
+                          config.init_seed),
+        init_source=config.init_source,
+        init_seed=config.init_seed,
+        calibration_overlap=calibration_overlap,
+        backbone_facts=dict(backbone_facts or {}),
         actions_digest=outcome.actions_digest,
-        clipped_actions=outcome.clipped_actions,
+        out_of_bounds_actions=outcome.out_of_bounds_actions,
+        channel_redraws=outcome.channel_redraws,
         attempt=spec.attempt,
         render=config.render,
         stress=outcome.stress,
@@ -284,5 +318,5 @@ def failed_outcome(error_type: str, message: str, phase: str, wall: float) -> Ep
         actions_digest=actions_digest(empty),
         wall_s=wall,
         backbone_s=0.0,
-        clipped_actions=0,
+        out_of_bounds_actions=0,
     )

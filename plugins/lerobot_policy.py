@@ -33,6 +33,18 @@ from plugins.checkpoint import check_device, missing_modules, resolve_device
 from plugins.lerobot_folder import STATE_KEY, TASK_KEY, FolderPlan, inspect_folder
 
 INSTALL_HINT = "pip install 'rcrm-harness[lerobot]'"
+# Policy types whose inference draws noise (lerobot 0.4.4): diffusion (DDPM/DDIM from Gaussian noise), the
+# flow-matching policies (pi0, pi05, smolvla, groot, xvla, wall_x), VQ-BeT (multinomial over its codes), TD-MPC (MPPI
+# noise) and SAC (a sampled Gaussian actor). ACT is not among them: at inference its latent is the prior's zero vector.
+# pi0_fast decodes greedily unless its `temperature` is above 0.
+SAMPLING_TYPES = frozenset({"diffusion", "pi0", "pi05", "smolvla", "groot", "xvla", "wall_x", "vqbet", "tdmpc", "sac"})
+
+
+def samples_at_inference(config: Any) -> bool:
+    """Whether a policy of this config returns a fresh random sample from each computation of its chunk."""
+    if config.type == "pi0_fast":
+        return float(getattr(config, "temperature", 0.0) or 0.0) > 0
+    return config.type in SAMPLING_TYPES
 
 
 @dataclass(frozen=True)
@@ -93,6 +105,10 @@ class LeRobotPolicy(Backbone):
         self.torch = torch
         self.policy = policy
         self.n_action_steps = int(config.n_action_steps)
+        # A re-query in chunk mode recomputes the chunk (the queue was drained), so a sampling policy gives a fresh
+        # sample. In step mode a second select_action at one step would pop the policy's queue or push one
+        # observation twice into its history: there a re-query is answered with the loop's action instead.
+        self.stochastic = samples_at_inference(config) and not self.step_mode
         param0 = next(policy.parameters(), None)
         self._facts = {
             "policy_type": config.type,
@@ -102,6 +118,7 @@ class LeRobotPolicy(Backbone):
             "dtype": str(param0.dtype).replace("torch.", "") if param0 is not None else None,
             "parameters": int(sum(p.numel() for p in policy.parameters())),
             "query_mode": "step" if self.step_mode else "chunk",
+            "stochastic": self.stochastic,
             "n_action_steps": self.n_action_steps,
             "n_obs_steps": self.plan.n_obs_steps,
             "inputs": {key: camera for key, camera in self.plan.cameras.items()}

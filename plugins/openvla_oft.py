@@ -47,7 +47,8 @@ class OFTParams:
     center_crop: bool = param(True, help="90%-area center crop, for checkpoints trained with image augmentation")
     dtype: str = param("bfloat16", choices=DTYPES, help="weights and inputs dtype (OFT: bfloat16)")
     num_images: int = param(2, lo=1, hi=2, help="1: agentview only; 2: agentview + wrist (OFT LIBERO)")
-    unnorm_key: str = param("", help="dataset_statistics.json key (default: the suite, e.g. libero_spatial)")
+    unnorm_key: str = param("", help="dataset_statistics.json key (default: the suite's, e.g. libero_spatial, else "
+                            "libero_spatial_no_noops; any other key must be named)")
 
 
 class OpenVLAOFT(Backbone):
@@ -65,6 +66,11 @@ class OpenVLAOFT(Backbone):
     def check_params(cls, params: OFTParams) -> None:
         inspect_checkpoint(params.checkpoint, params.trust_remote_code)
         check_device(params.device)
+
+    @classmethod
+    def suite_facts(cls, params: OFTParams, suite: str) -> dict[str, Any]:
+        layout = inspect_checkpoint(params.checkpoint, params.trust_remote_code)
+        return {"unnorm_key": unnorm_key(layout.statistics, suite, params.unnorm_key)}
 
     def __init__(self, params: OFTParams) -> None:
         super().__init__(params)

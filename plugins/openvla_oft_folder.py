@@ -78,17 +78,19 @@ def inspect_checkpoint(path: str, trust_remote_code: bool) -> CheckpointLayout:
 
 
 def unnorm_key(statistics: dict[str, Any], suite: str, requested: str) -> str:
-    """`check_unnorm_key` of run_libero_eval.py: the suite's name, else `<suite>_no_noops`, else the only key."""
-    if requested:
-        candidates = [requested]
-    else:
-        candidates = [suite, f"{suite}_no_noops"] + ([next(iter(statistics))] if len(statistics) == 1 else [])
+    """`check_unnorm_key` of run_libero_eval.py: the suite's name, else `<suite>_no_noops`; nothing else, ever.
+
+    Un-normalising with another dataset's statistics runs without an error and moves the robot wrongly, so a
+    checkpoint without the suite's key is a usage error naming the keys it has, unless `unnorm_key=` names one.
+    """
+    candidates = [requested] if requested else [suite, f"{suite}_no_noops"]
     for key in candidates:
         if key in statistics:
             return key
+    wanted = requested or f"{suite} or {suite}_no_noops"
     raise UsageError(
-        f"openvla_oft: no action statistics for {requested or suite} in dataset_statistics.json "
-        f"(keys: {', '.join(statistics)}); pass --backbone-opt unnorm_key=KEY"
+        f"openvla_oft: dataset_statistics.json has no action statistics for {wanted} (it has: "
+        f"{', '.join(statistics)}); name the ones this checkpoint was trained for with --backbone-opt unnorm_key=KEY"
     )
 
 

@@ -46,23 +46,47 @@ def guard_counts(records: list[dict[str, Any]]) -> dict[str, float]:
     return total
 
 
+def compute_counts(records: list[dict[str, Any]]) -> dict[str, float]:
+    """Per arm: backbone calls (compute paid) and channel re-draws per episode, and out-of-bounds actions."""
+    out: dict[str, float] = {}
+    for arm in ("unguarded", "guarded"):
+        recs = [r for r in records if r["arm"] == arm]
+        n = max(1, len(recs))
+        out[f"{arm}_calls"] = sum(r["backbone_queries"] for r in recs) / n
+        out[f"{arm}_redraws"] = sum(r.get("channel_redraws", 0) for r in recs) / n
+        out[f"{arm}_oob"] = sum(r.get("out_of_bounds_actions", 0) for r in recs)
+    return out
+
+
 def paired_row(label: str, summary: dict[str, Any], records: list[dict[str, Any]]) -> str:
     c = condition(summary)
     p = c["paired"]
     b, m = p["bootstrap"], p["mcnemar"]
     g = guard_counts(records)
+    k = compute_counts(records)
     wall = c["arms"]["guarded"]["wall_s_mean"] - c["arms"]["unguarded"]["wall_s_mean"]
     return (f"| {label} | {rate(c['arms']['unguarded'])} | {rate(c['arms']['guarded'])} | "
             f"{100 * p['difference']:+.0f} [{100 * b['bca'][0]:+.0f}, {100 * b['bca'][1]:+.0f}] | "
             f"{m['guarded_only']} / {m['unguarded_only']} | {m['p_two_sided']:.2g} | "
             f"{g['interventions']:.0f} / {g['reviewed']:.0f} ({g['flagged']:.0f} flagged) | "
-            f"{g['extra_per_episode']:.1f} | {g['latency_per_episode']:.2f} | {wall:+.2f} |")
+            f"{k['guarded_calls'] - k['unguarded_calls']:+.1f} | {k['guarded_redraws']:.1f} | "
+            f"{k['unguarded_oob']:.0f} / {k['guarded_oob']:.0f} | "
+            f"{g['latency_per_episode']:.2f} | {wall:+.2f} |")
 
 
 HEADER = ("| condition | unguarded | guarded | difference, pp [95% BCa] | guarded only / unguarded only | "
-          "McNemar p (exact, two-sided) | interventions / reviewed chunks | extra queries / episode | "
+          "McNemar p (exact, two-sided) | interventions / reviewed chunks | backbone calls / episode vs unguarded | "
+          "channel re-draws / episode | out-of-bounds actions, unguarded / guarded | "
           "guard time s / episode | wall s / episode vs unguarded |\n"
-          "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+          "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+
+
+def inits_of(run: Path) -> str:
+    """The init states a run covered, from its manifest (e.g. "0-4")."""
+    if not (run / "manifest.json").exists():
+        return "?"
+    inits = json.loads((run / "manifest.json").read_text())["config"]["inits"]
+    return f"{inits[0]}-{inits[-1]}" if inits == list(range(inits[0], inits[-1] + 1)) else ",".join(map(str, inits))
 
 
 def main() -> None:
@@ -73,19 +97,22 @@ def main() -> None:
     runs = {p.name: load(p) for p in args.campaign.iterdir() if p.is_dir()}
     runs = {k: v for k, v in runs.items() if v is not None}
 
-    print("Severity sweep of `--stress action` (severity 0 = `--stress none`):\n")
+    print(f"Severity sweep of `--stress action` (severity 0 = `--stress none`), official init states "
+          f"{inits_of(args.campaign / 'clean')}:\n")
     print(HEADER)
     for sev, name in SEVERITY_RUNS.items():
         if name in runs:
             print(paired_row("clean" if sev == 0 else f"action@{sev}", *runs[name]))
     if "action-s4-nodelay" in runs:
-        print(paired_row("action@4 without its delay (init 0-4)", *runs["action-s4-nodelay"]))
-    print("\nAblations at the default severity (action@3), init states 0-4:\n")
+        print(paired_row(f"action@4 without its delay (init {inits_of(args.campaign / 'action-s4-nodelay')})",
+                         *runs["action-s4-nodelay"]))
+    print(f"\nAblations at the default severity (action@3), init states {inits_of(args.campaign / 'abl-full')}:\n")
     print(HEADER)
     for v in ABLATIONS:
         if f"abl-{v}" in runs:
             print(paired_row(v, *runs[f"abl-{v}"]))
-    print("\nStressors that do not reach the scripted expert (severity 3, init states 0-2):\n")
+    print(f"\nStressors that do not reach the scripted expert (severity 3, init states "
+          f"{inits_of(args.campaign / 'obs-noise')}):\n")
     print(HEADER)
     for name in OTHER:
         if name in runs:

@@ -61,8 +61,8 @@ class ActionPreset(ActionStressor):
     | 4 | 1 | 0.9 | 0.02 | 0.1 | 0.1 | 0.06 | 0.03 |
     | 5 | 1 | 0.85 | 0.03 | 0.15 | 0.2 | 0.1 | 0.05 |
 
-    Tuned on the privileged `scripted` expert (it re-plans every 8 actions). Measured on LIBERO-Spatial, tasks 0-9 x
-    init states 0-4, unguarded: severity 0..5 succeed 98, 88, 72, 30, 4, 0 % (docs/stressors.md). The
+    Tuned on the privileged `scripted` expert (it re-plans every 8 actions); what each severity does to the final
+    expert on LIBERO-Spatial is measured in docs/guard.md (the unguarded arms of its severity sweep). The
     transient parts carry the weight: in single-part tuning runs (5 tasks, one init state) noise at std 0.2 or
     bursts at p 0.1 alone left 1 success in 5, flips at p 0.04 3 in 5, and a one-step delay, bias 0.02 or drops at
     p 0.1 alone 4 in 5. Bias, gain and (from severity 4) delay stay low; no re-query repairs them.

@@ -40,6 +40,7 @@ class LiberoSuite(Suite):
     version = "1.0"
     benchmark_key: ClassVar[str]
     max_steps_source = OFT_SOURCE
+    fresh_placements = True  # LIBERO's reset samples the scene from the BDDL regions when no init state is set
 
     def __init__(self) -> None:
         # Before anything imports LIBERO: some distributions prompt on import without a config file.
@@ -65,7 +66,7 @@ class LiberoSuite(Suite):
         return os.path.join(get_libero_path("bddl_files"), t.problem_folder, t.bddl_file)
 
     def make_env(self, task_id: int) -> LiberoTaskEnv:
-        return LiberoTaskEnv(self.bddl_file(task_id))
+        return LiberoTaskEnv(self.bddl_file(task_id), official_states=self.init_states(task_id))
 
     def describe(self) -> dict:
         out = super().describe()

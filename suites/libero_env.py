@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from harness.backbone import CAMERAS, Observation, PrivilegedView
+from harness.init_source import FreshPlacement
 from harness.proprio import proprio_from_robot
 from suites.lazy_cameras import OnDemandCameras
 from suites.libero_reset import (
@@ -73,6 +74,7 @@ class LiberoTaskEnv:
         camera_size: int = CAMERA_SIZE,
         init_states: np.ndarray | None = None,
         reset_mode: str | None = None,
+        official_states: np.ndarray | None = None,
     ) -> None:
         reset_mode = reset_mode or os.environ.get(RESET_ENV) or "fast"
         if reset_mode not in RESET_MODES:
@@ -91,6 +93,8 @@ class LiberoTaskEnv:
         self._property_samplers = list(self._env.env.object_property_initializers)  # those of one _load_model
         self._rng = OfficialRngCursor(ENV_SEED)
         self._index = {} if init_states is None else {state_key(s): i for i, s in enumerate(init_states)}
+        # A fresh placement must not be one of these (disjoint from the official states by check, not by hope).
+        self._official = {} if official_states is None else {state_key(s): i for i, s in enumerate(official_states)}
         self._obs: dict[str, Any] = {}
         self.goal_state = [list(map(str, g)) for g in self._env.env.parsed_problem["goal_state"]]
 
@@ -130,12 +134,24 @@ class LiberoTaskEnv:
         self.hard_resets += 1
         self.cameras.install()
 
-    def reset(self, init_state: np.ndarray, init_index: int | None = None) -> None:
+    def reset(self, init_state: np.ndarray | FreshPlacement, init_index: int | None = None) -> None:
         """`env.reset()` + `set_init_state`, with the generator state of the official order for `init_index`.
 
         Without `init_index` the state is looked up among `init_states` given at construction; a state that is
-        not an official one gets a generator seeded from its own digest.
+        not an official one gets a generator seeded from its own digest. A `FreshPlacement` is LIBERO's own
+        reset (objects and fixtures sampled from the BDDL regions) under its seed, then `set_init_state` of the
+        state it produced, as the official loop sets an official one.
         """
+        if isinstance(init_state, FreshPlacement):
+            np.random.seed(init_state.seed)
+            self._reset_scene(0)
+            state = self.state()
+            if state_key(state) in self._official:
+                raise RuntimeError(f"fresh placement {init_state.index} equals official init state "
+                                   f"{self._official[state_key(state)]}")
+            with self.cameras.forced(()):
+                self._obs = self._env.set_init_state(state)
+            return
         index = init_index if init_index is not None else self._index.get(state_key(init_state))
         if index is None:
             np.random.seed(unknown_state_seed(init_state))

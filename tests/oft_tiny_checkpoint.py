@@ -143,7 +143,7 @@ ACTION_Q01 = [-0.6, -0.5, -0.7, -0.05, -0.08, -0.1, 0.0]
 ACTION_Q99 = [0.7, 0.6, 0.8, 0.06, 0.1, 0.12, 1.0]
 PROPRIO_Q01 = [-0.3, -0.3, 0.85, 2.6, -1.0, -1.0, 0.0, -0.04]
 PROPRIO_Q99 = [0.2, 0.35, 1.3, 3.4, 1.0, 1.0, 0.04, 0.0]
-STATS_KEY = "libero_spatial_no_noops"  # as OFT's LIBERO checkpoints name it; the backbone falls back to it
+STATS_KEY = "libero_spatial_no_noops"  # as OFT's LIBERO checkpoints name it (check_unnorm_key's second choice)
 HIDDEN = 16
 STEP = 1500  # the <N> in action_head--<N>_checkpoint.pt
 

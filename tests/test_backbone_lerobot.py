@@ -125,8 +125,8 @@ def test_cuda_without_a_gpu_is_refused_before_anything_is_written(folders, tmp_p
 
     from harness.cli import main
 
-    if torch.cuda.is_available():  # a machine with a GPU accepts device=cuda; the check is for machines without
-        return
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU, so device=cuda is valid here; the refusal is for machines without one")
     out = tmp_path / "run"
     code = main(["--suite", "spatial", "--backbone", "lerobot", "--backbone-opt", f"path={folders['act']}",
                  "--backbone-opt", "device=cuda", "--tasks", "0", "--episodes", "1", "--out", str(out)])

@@ -173,9 +173,45 @@ def test_folder_problems_are_one_line_usage_errors(checkpoint, tmp_path):
     with pytest.raises(UsageError, match="x.action needs q01 and q99"):
         inspect_checkpoint(str(broken), True)
     stats = tiny.statistics()
-    assert unnorm_key(stats, "libero_spatial", "") == tiny.STATS_KEY  # falls back to <suite>_no_noops
-    with pytest.raises(UsageError, match="unnorm_key"):
+    assert unnorm_key(stats, "libero_spatial", "") == tiny.STATS_KEY  # <suite>_no_noops, as check_unnorm_key
+    assert unnorm_key({"libero_goal": {}, "libero_goal_no_noops": {}}, "libero_goal", "") == "libero_goal"
+    # No silent fallback, not even to a checkpoint's only key: other statistics would move the robot wrongly.
+    with pytest.raises(UsageError, match=rf"has: {tiny.STATS_KEY}\); name .* unnorm_key=KEY"):
+        unnorm_key(stats, "libero_goal", "")
+    with pytest.raises(UsageError, match="has: a, b"):
         unnorm_key({"a": {}, "b": {}}, "libero_goal", "")
+    assert unnorm_key(stats, "libero_goal", tiny.STATS_KEY) == tiny.STATS_KEY
+    with pytest.raises(UsageError, match="no action statistics for libero_object"):
+        unnorm_key(stats, "libero_goal", "libero_object")
+
+
+def test_remote_code_that_imports_ofts_prismatic_is_refused_naming_the_install(checkpoint, tmp_path):
+    """A published OFT checkpoint's modeling_prismatic.py imports OFT's `prismatic` package, which no extra can
+    install (it is not on PyPI): such a folder is refused before loading, with the fix, not half-loaded."""
+    published = tmp_path / "published-like"
+    published.mkdir()
+    for f in checkpoint.iterdir():
+        (published / f.name).write_bytes(f.read_bytes())
+    modeling = published / "modeling_tiny_oft.py"
+    # The imports the real modeling_prismatic.py makes from OFT's repository.
+    modeling.write_text("from prismatic.training.train_utils import get_current_action_mask\n"
+                        "from prismatic.vla.constants import ACTION_DIM, NUM_ACTIONS_CHUNK\n" + modeling.read_text())
+    import importlib.util
+
+    assert importlib.util.find_spec("prismatic") is None  # as on any machine with only the `oft` extra
+    with pytest.raises(UsageError, match=r"imports OFT's `prismatic` package.*pip install -e openvla-oft"):
+        inspect_checkpoint(str(published), True)
+
+
+def test_a_suite_whose_statistics_the_checkpoint_lacks_is_refused_before_anything_is_written(checkpoint, tmp_path):
+    out = tmp_path / "goal"
+    args = ["run", "--suite", "goal", "--tasks", "0", "--episodes", "1", "--backbone", "openvla_oft",
+            "--backbone-opt", f"checkpoint={checkpoint}", "--backbone-opt", "trust_remote_code=true",
+            "--backbone-opt", "device=cpu", "--workers", "0", "--no-progress", "--out", str(out)]
+    refused = run_cli(*args, env={"HF_HUB_OFFLINE": "1", "HF_HOME": str(tmp_path / "hf")})
+    lines = [line for line in refused.stderr.splitlines() if line.strip()]
+    assert refused.returncode == 2 and not out.exists(), refused.stderr
+    assert len(lines) == 1 and tiny.STATS_KEY in lines[0] and "unnorm_key=KEY" in lines[0]
 
 
 def test_backbone_feeds_the_model_as_oft_does(checkpoint, spatial_suite):
@@ -223,6 +259,9 @@ def test_a_tiny_checkpoint_runs_a_real_libero_episode(checkpoint, tmp_path):
     assert "openvla_oft: WARNING" in result.stderr and "bidirectional" in result.stderr
     record = json.loads((out / "records.jsonl").read_text().splitlines()[0])
     assert record["error"] is None and record["steps"] == 24 and record["policy_queries"] == 3
+    assert record["backbone_facts"] == {"unnorm_key": tiny.STATS_KEY}
+    protocol = json.loads((out / "manifest.json").read_text())["protocol"]
+    assert protocol["backbone_facts"] == {"unnorm_key": tiny.STATS_KEY}
     traj = np.load(out / record["trajectory"])
     executed = traj["executed"]
     assert executed.shape == (24, 7) and np.all(np.abs(executed) <= 1)

@@ -25,7 +25,8 @@ def test_ci_runs_exactly_the_readme_test_command():
     assert "pytest" in test_command and "--all" in test_command
 
 
-def test_the_main_command_sets_up_and_runs_the_default_backbone_with_the_guard():
+def test_the_main_command_resolves_to_the_default_backbone_with_the_calibrated_guard():
+    """Parses and resolves the README's main command as `run` would (running it takes minutes: CI's job does)."""
     main_job, _ = opening_commands()
     setup, run = main_job.split(" && ")
     assert setup == "./setup.sh"
@@ -33,8 +34,10 @@ def test_the_main_command_sets_up_and_runs_the_default_backbone_with_the_guard()
     assert argv[0] == ".venv/bin/rcrm-harness" and "--backbone" not in argv  # the embedded default
     parser = argparse.ArgumentParser()
     run_command.add_parser(parser.add_subparsers())
-    assert parser.parse_args(["run"]).backbone == "scripted"
-    assert argv[argv.index("--guard") + 1] == "on" and argv[argv.index("--suite") + 1] == "spatial"
+    config, _ = run_command.config_from_args(parser.parse_args(["run", *argv[1:]]))
+    assert (config.backbone, config.guard, config.suite) == ("scripted", "rcrm", "libero_spatial")
+    assert config.calibration is not None and config.calibration.endswith("scripted-libero_spatial.json.gz")
+    assert config.init_source == "official" and config.action_bounds == "pass"
 
 
 def test_every_relative_link_resolves():

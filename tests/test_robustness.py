@@ -32,7 +32,6 @@ def records_of(out: Path):
     [
         ("test-raises", "RuntimeError", "query", "backbone exploded on purpose", 4),
         ("test-nan", "BadAction", "step", "action is not finite", 5),  # NaN in row 1: row 0 still ran
-        ("test-oob", "BadAction", "step", "action outside [-1, 1] on axes [0]", 4),
         ("test-shape", "BadChunk", "query", "returned shape (4, 6); expected (k, 7)", 4),
     ],
 )
@@ -52,13 +51,51 @@ def test_a_faulty_backbone_gives_an_error_record_and_the_run_goes_on(tmp_path, b
     assert summary["conditions"]["none"]["arms"]["unguarded"]["errors"] == 1
 
 
-def test_out_of_bounds_actions_can_be_clipped_and_are_counted(tmp_path):
+def test_out_of_bounds_actions_pass_to_robosuite_by_default_and_are_counted(tmp_path):
     out = tmp_path / "run"
-    proc = run_cli(*short_run("--backbone", "test-oob", "--backbone-opt", "at_query=1", "--action-bounds", "clip",
+    proc = run_cli(*short_run("--backbone", "test-oob", "--backbone-opt", "at_query=1", "--save-trajectories",
                               "--out", str(out), episodes=1, workers="0"))
     assert proc.returncode == 0, proc.stderr
     (rec,) = records_of(out)
-    assert rec.error is None and rec.clipped_actions == 1 and rec.steps == 12
+    assert rec.error is None and rec.out_of_bounds_actions == 1 and rec.steps == 12
+    import numpy as np
+
+    assert np.load(out / rec.trajectory)["executed"][4, 0] == 1.5  # handed on unchanged: robosuite clips it
+    summary = json.loads((out / "summary.json").read_text())
+    arm = summary["conditions"]["none"]["arms"]["unguarded"]
+    assert arm["out_of_bounds_actions"] == 1 and arm["episodes_out_of_bounds"] == 1
+    protocol = json.loads((out / "manifest.json").read_text())["protocol"]
+    assert protocol["action_bounds"] == "pass" and protocol["official_action_bounds"] is True
+
+
+def test_failing_on_out_of_bounds_actions_is_an_opt_in_departure(tmp_path):
+    out = tmp_path / "run"
+    proc = run_cli(*short_run("--backbone", "test-oob", "--backbone-opt", "at_query=1", "--action-bounds", "fail",
+                              "--out", str(out), episodes=1, workers="0"))
+    assert proc.returncode == 0, proc.stderr
+    (rec,) = records_of(out)
+    assert rec.error["type"] == "BadAction" and "action outside [-1, 1] on axes [0]" in rec.error["message"]
+    assert rec.steps == 4 and not rec.success
+    assert json.loads((out / "manifest.json").read_text())["protocol"]["official_action_bounds"] is False
+
+
+def test_robosuite_clips_what_the_default_passes_through(spatial_suite):
+    """Why `pass` is the official loop: an out-of-bounds action moves the simulator exactly as its clipped copy."""
+    import numpy as np
+
+    from harness.episode import check_action
+
+    action = np.array([1.7, -2.5, 0.3, 0.0, 1.2, 0.0, 0.6])
+    assert check_action(action, "pass")[1] and check_action(np.clip(action, -1, 1), "pass")[1] is False
+    states = []
+    for sent in (action, np.clip(action, -1, 1) * np.array([1, 1, 1, 1, 1, 1, 1 / 0.6])):
+        env = spatial_suite.make_env(0)
+        env.reset(spatial_suite.init_states(0)[0], 0)
+        for _ in range(3):
+            env.step(sent)
+        states.append(env.state())
+        env.close()
+    assert np.array_equal(states[0], states[1])
 
 
 def test_a_hung_episode_times_out_and_the_run_finishes(tmp_path):

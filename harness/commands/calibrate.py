@@ -1,12 +1,15 @@
 """`rcrm-harness calibrate`: run clean episodes and write RCRM-Guard's calibration file.
 
-    rcrm-harness calibrate --suite spatial --backbone scripted --init 40-49 --out results/calib-spatial.json
+    rcrm-harness calibrate --suite spatial --backbone scripted --init fresh:10 --out results/calib-spatial.json
 
 This is an ordinary `rcrm-harness run` (same runner, workers, records, manifest, resume) of the clean condition
 with the guard in its `record` variant, which scores every chunk and changes nothing; the guarded arm's reports
 hold the guard's inputs on every query, which become the calibration file. The unguarded arm runs beside it as an
 A/A check: a recording guard must leave every episode exactly as it was, and calibration refuses a run where it
-did not. Evaluate on other init states than the ones calibrated on (the default 40-49 leaves 0-39 for evaluation).
+did not. The default calibrates on fresh seeded placements (`--init fresh:10`: ten per task, sampled from the BDDL
+regions as LIBERO's reset does), which the official evaluation never uses, so every official init state stays an
+evaluation episode; `--init 40-49` calibrates on official states instead, and a run evaluating on those is warned
+and its pairs marked.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from pathlib import Path
 
 from harness.errors import UsageError
 
-DEFAULT_INITS = "40-49"
+DEFAULT_INITS = "fresh:10"
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -29,7 +32,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--backbone", default="scripted", help="backbone name (default: scripted)")
     p.add_argument("--backbone-opt", action="append", default=[], metavar="KEY=VALUE", help="backbone option")
     p.add_argument("--tasks", help="task indices, e.g. 0,3,5-9 (default: all)")
-    p.add_argument("--init", default=DEFAULT_INITS, help=f"init-state indices (default {DEFAULT_INITS})")
+    p.add_argument("--init", default=DEFAULT_INITS,
+                   help=f"fresh:N[@SEED] fresh placements, or official init-state indices (default {DEFAULT_INITS})")
     p.add_argument("--guard-opt", action="append", default=[], metavar="KEY=VALUE",
                    help="guard options of the recording guard (e.g. gripper_dwell=8)")
     p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
@@ -108,6 +112,8 @@ def main(args: argparse.Namespace) -> int:
         "backbone_opts": dict(config.backbone_opts),
         "tasks": list(config.tasks),
         "inits": list(config.inits),
+        "init_source": config.init_source,
+        "init_seed": config.init_seed,
         "seed": config.seed,
         "max_steps": config.max_steps,
         "run_dir": str(run_dir),

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from harness.config import RENDER_MODES, RunConfig, guard_name, parse_index_list, stress_conditions
 from harness.errors import UsageError
+from harness.init_source import is_fresh_spec, parse_fresh
 from harness.params import split_assignments
 from harness.registry import build_registry
 
@@ -18,7 +19,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tasks", help="task indices, e.g. 0,3,5-9 (default: all)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--episodes", type=int, help="init states 0..N-1 per task (default: all 50)")
-    g.add_argument("--init", help="init-state indices, e.g. 40-49")
+    g.add_argument("--init", help="init-state indices, e.g. 40-49; or fresh:N[@SEED], N fresh seeded placements "
+                   "per task that the official evaluation never uses (see harness/init_source.py)")
     p.add_argument("--backbone", default="scripted", help="backbone name (default: scripted)")
     p.add_argument("--backbone-opt", action="append", metavar="KEY=VALUE", help="backbone option (repeatable)")
     p.add_argument("--stress", default="none", help="stressors, comma-separated (default: none)")
@@ -37,8 +39,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count; 0 = in-process)")
     p.add_argument("--episode-timeout", type=float, default=None, help="wall-clock seconds per episode")
     p.add_argument("--retries", type=int, default=1, help="retries of an episode whose worker crashed (default 1)")
-    p.add_argument("--action-bounds", choices=("fail", "clip"), default="fail",
-                   help="an action outside [-1,1]: fail the episode (default) or clip it and count it")
+    p.add_argument("--action-bounds", choices=("pass", "fail"), default="pass",
+                   help="an action outside [-1,1]: hand it to robosuite, which clips it, and count it (default, as "
+                        "the official loop), or fail the episode (a departure)")
     p.add_argument("--render", choices=RENDER_MODES, default="on-demand",
                    help="render only what is read (default) or every step, as the official loop does")
     p.add_argument("--save-trajectories", action="store_true", help="write executed and proposed actions (.npz)")
@@ -65,7 +68,13 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
     n_tasks = suite.task_count()
     tasks = parse_index_list(args.tasks, what="tasks", upper=n_tasks) if args.tasks else list(range(n_tasks))
     per_task = suite.init_states_per_task
-    if args.episodes is not None:
+    init_source, init_seed = "official", None
+    if is_fresh_spec(args.init):
+        if not suite.fresh_placements:
+            raise UsageError(f"--init {args.init}: suite {suite.name} cannot sample fresh placements; give indices")
+        count, init_seed = parse_fresh(args.init)
+        inits, init_source = list(range(count)), "fresh"
+    elif args.episodes is not None:
         if not 1 <= args.episodes <= per_task:
             raise UsageError(f"--episodes {args.episodes}: must be in 1..{per_task} (each task has {per_task} init states)")
         inits = list(range(args.episodes))
@@ -114,6 +123,8 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
         executor=args.executor,
         address=args.address,
         max_steps=args.max_steps,
+        init_source=init_source,
+        init_seed=init_seed,
     )
     return config, registry
 

@@ -42,6 +42,12 @@ class Guard(abc.ABC):
     def __init__(self, params: Any) -> None:
         self.params = params
 
+    @classmethod
+    def calibration_episodes(cls, calibration_path: str) -> set[str]:
+        """The scenes the calibration file was fitted on (`harness.init_source.init_key` strings), so a run that
+        evaluates on them can say so; empty when the guard cannot tell."""
+        return set()
+
     def load(self, calibration_path: str | None) -> None:
         """Once per worker; `calibration_path` is the file from `rcrm-harness calibrate`, or None."""
 
@@ -68,12 +74,21 @@ class Guard(abc.ABC):
 
 
 class GuardLayer(ReportingLayer):
+    """Puts a guard on the stack. The guard gets the observation a real verifier could have: with `privileged`
+    stripped, even when the backbone reads the simulator (the scripted expert), unless the guard itself declares
+    `privileged = True` (and the records say so). The layers inside still get the full observation."""
+
     kind = "guard"
 
     def __init__(self, inner: Layer, guard: Guard) -> None:
         super().__init__(inner)
         self.guard = guard
         self.extra_queries = 0
+
+    def _view(self, obs: Observation) -> Observation:
+        if self.guard.privileged or obs.privileged is None:
+            return obs
+        return obs.replace(privileged=None)
 
     def reset(self, instruction: str, context: EpisodeContext) -> None:
         self.extra_queries = 0
@@ -91,15 +106,15 @@ class GuardLayer(ReportingLayer):
             self.extra_queries += 1
             return super(GuardLayer, self).act(obs, Query(query.step, number))
 
-        return as_chunk(self.guard.review(chunk, obs, requery), f"guard {self.guard.name}")
+        return as_chunk(self.guard.review(chunk, self._view(obs), requery), f"guard {self.guard.name}")
 
     def before_execute(self, action: np.ndarray, obs: Observation) -> np.ndarray:
         action = super().before_execute(action, obs)
-        return np.asarray(self.guard.before_execute(action, obs), dtype=np.float64)
+        return np.asarray(self.guard.before_execute(action, self._view(obs)), dtype=np.float64)
 
     def observe(self, action: np.ndarray, obs: Observation) -> None:
         super().observe(action, obs)
-        self.guard.observe(action, obs)
+        self.guard.observe(action, self._view(obs))
 
     def report(self) -> dict[str, Any]:
         out = {"name": self.guard.name, "version": self.guard.version, "privileged": self.guard.privileged}

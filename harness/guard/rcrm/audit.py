@@ -87,6 +87,13 @@ def changed_rows(before: np.ndarray, after: np.ndarray) -> list[int]:
     return np.flatnonzero(~same.all(axis=1)).tolist()
 
 
+def change_log(before: np.ndarray, after: np.ndarray, rows: list[int]) -> list[dict[str, Any]]:
+    """Decision-record entries of the changed rows; a repair may return a chunk of another length than it got (a
+    vote over re-queries of a channel that drops actions), so a row may exist on one side only (None)."""
+    return [{"i": i, "before": vec(before[i]) if i < len(before) else None,
+             "after": vec(after[i]) if i < len(after) else None} for i in rows]
+
+
 def brief(ev: Eval) -> dict[str, Any]:
     s = ev.summary()
     return {"p": s["p"], "risk": s["risk"], "flagged": s["flagged"], "rules": s["rules"],

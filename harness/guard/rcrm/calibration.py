@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from harness.errors import UsageError
+from harness.init_source import OFFICIAL, init_key
 from harness.guard.rcrm.centering import ContextCenter, coarser, context_key
 from harness.guard.rcrm.channels import BINARY, RewardCenter
 from harness.guard.rcrm.features import History, Workspace, compute, phase_of, reversal_mask, gripper_signs
@@ -131,6 +132,15 @@ def read(path: str | Path) -> dict[str, Any]:
     # Of the JSON text, so a gzipped copy (the shipped calibrations) has the digest of the file it was made from.
     data["digest"] = hashlib.blake2b(raw, digest_size=8).hexdigest()
     return data
+
+
+def episodes_of(data: dict[str, Any]) -> set[str]:
+    """The scenes a calibration was fitted on, as `harness.init_source.init_key`s (files written before fresh
+    placements existed calibrated on official init states)."""
+    source = data.get("init_source", OFFICIAL)
+    seed = data.get("init_seed")
+    suite = str(data.get("suite", ""))
+    return {init_key(suite, int(e["task_id"]), source, int(e["init_index"]), seed) for e in data.get("episodes", [])}
 
 
 def collect(records: list[Any], meta: dict[str, Any]) -> dict[str, Any]:

@@ -22,14 +22,14 @@ import numpy as np
 
 from harness.backbone import EpisodeContext, Observation
 from harness.guard.base import Guard, Requery
-from harness.guard.rcrm.calibration import Fitted, fit, read, risk_of_p
+from harness.guard.rcrm.calibration import Fitted, episodes_of, fit, read, risk_of_p
 from harness.guard.rcrm.centering import ContextCenter, context_key
 from harness.guard.rcrm.channels import RewardCenter
-from harness.guard.rcrm.audit import Candidate, Eval, brief, changed_rows, num, vec, vec_rows
+from harness.guard.rcrm.audit import Candidate, Eval, brief, change_log, changed_rows, num, vec, vec_rows
 from harness.guard.rcrm.features import RULES, History, Workspace, compute, phase_of
 from harness.guard.rcrm.mlp import load_model
 from harness.guard.rcrm.params import RcrmParams, switches
-from harness.guard.rcrm.repair import Budget, plan_fallback, project, vote
+from harness.guard.rcrm.repair import Budget, admissible, plan_fallback, project, vote
 
 TRACE_LIMIT = 64
 STEP_LIMIT = 400
@@ -50,6 +50,10 @@ class RcrmGuard(Guard):
         load_model(params.value, "value")
         if calibration:
             read(calibration)
+
+    @classmethod
+    def calibration_episodes(cls, calibration_path: str) -> set[str]:
+        return episodes_of(read(calibration_path))
 
     def __init__(self, params: RcrmParams) -> None:
         super().__init__(params)
@@ -240,7 +244,7 @@ class RcrmGuard(Guard):
         cands: list[Candidate] = []
         if sw.project and ev.rule_hits.any():
             pj = project(ev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, obs.proprio[:3])
-            cands.append(Candidate("project", self._evaluate(pj, obs.proprio, key), 0))
+            cands.append(self._candidate("project", pj, obs.proprio, key, 0))
         best = min(cands, key=Candidate.order) if cands else None
         queries = 0
         refused = False
@@ -257,19 +261,20 @@ class RcrmGuard(Guard):
                 self.budget.spend(step, n)
                 queries += n
                 for j in range(len(samples) - n, len(samples)):
-                    cands.append(Candidate(f"sample{j}", self._evaluate(samples[j], obs.proprio, key), queries))
-                voted = vote(samples)
-                vev = self._evaluate(voted, obs.proprio, key)
-                cands.append(Candidate(f"vote{len(samples)}", vev, queries))
+                    cands.append(self._candidate(f"sample{j}", samples[j], obs.proprio, key, queries))
+                voted = self._candidate(f"vote{len(samples)}", vote(samples), obs.proprio, key, queries)
+                cands.append(voted)
+                vev = voted.ev
                 if sw.project and vev.rule_hits.any():
                     pj = project(vev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, obs.proprio[:3])
-                    cands.append(Candidate(f"vote{len(samples)}+project", self._evaluate(pj, obs.proprio, key), queries))
+                    cands.append(self._candidate(f"vote{len(samples)}+project", pj, obs.proprio, key, queries))
                 best = min(cands, key=Candidate.order)
         if sw.plan and self._want_more(ev, best) and queries == 0:
             base = best.ev if best is not None else ev
             planned = self._plan(base, obs.proprio, key)
             if planned is not None:
-                cands.append(Candidate(f"plan({best.name})" if best is not None else "plan", planned, queries))
+                cands.append(self._candidate(f"plan({best.name})" if best is not None else "plan", planned,
+                                             obs.proprio, key, queries))
         chosen = self._choose(ev, cands)
         accepted = chosen is not None
         out = chosen.ev.chunk if chosen is not None else chunk
@@ -298,22 +303,26 @@ class RcrmGuard(Guard):
             "chosen": chosen.name if chosen is not None else "received",
             "accepted": accepted,
             "why": why,
-            "changed": [{"i": i, "before": vec(chunk[i]), "after": vec(out[i])} for i in changed],
+            "changed": change_log(chunk, out, changed),
             "extra_queries": queries,
         })
         return out
 
-    def _plan(self, base: Eval, proprio: np.ndarray, key: str) -> Eval | None:
+    def _candidate(self, name: str, chunk: np.ndarray, proprio: np.ndarray, key: str, queries: int) -> Candidate:
+        """A repair's proposal, made admissible (finite, inside the bounds, a valid gripper command), then scored."""
+        safe = admissible(chunk, self.hist.grip, self.params.gripper_min)
+        return Candidate(name, self._evaluate(safe, proprio, key), queries)
+
+    def _plan(self, base: Eval, proprio: np.ndarray, key: str) -> np.ndarray | None:
         """Fall back to the consistent part of a chunk: its suspicious actions replaced by the median of the rest."""
         p = self.params
         planned = plan_fallback(base.feats, base.suspicious)
         if planned is None:
             return None
-        pev = self._evaluate(planned, proprio, key)
+        pev = self._evaluate(admissible(planned, self.hist.grip, p.gripper_min), proprio, key)
         if self.sw.project and pev.rule_hits.any():
-            pj = project(pev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, proprio[:3])
-            pev = self._evaluate(pj, proprio, key)
-        return pev
+            return project(pev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, proprio[:3])
+        return pev.chunk
 
     def _want_more(self, ev: Eval, best: Candidate | None) -> bool:
         """Another repair step while no candidate looks clean (the budget bounds how many)."""
@@ -337,7 +346,8 @@ class RcrmGuard(Guard):
         hits = f.rule[0] > EPS
         if not hits.any():
             return action
-        fixed = project(f, self.hist, self.workspace, p.gripper_min, 0, obs.proprio[:3])[0]
+        fixed = admissible(project(f, self.hist, self.workspace, p.gripper_min, 0, obs.proprio[:3]), self.hist.grip,
+                           p.gripper_min)[0]
         step = int(obs.step)
         self._intervened(step, "action", 1)
         self._log({
@@ -367,7 +377,7 @@ class RcrmGuard(Guard):
             return chunk
         self._intervened(step, "clip", len(changed))
         self._log({"step": step, "kind": "chunk", "chosen": "clip", "accepted": True, "why": "clip-only projection",
-                   "changed": [{"i": i, "before": vec(chunk[i]), "after": vec(a[i])} for i in changed],
+                   "changed": change_log(chunk, a, changed),
                    "extra_queries": 0})
         return a
 
@@ -379,12 +389,12 @@ class RcrmGuard(Guard):
             return chunk
         samples = [np.asarray(chunk, dtype=np.float64)] + [np.asarray(requery(), dtype=np.float64) for _ in range(n)]
         self.budget.spend(step, n)
-        out = vote(samples)
+        out = admissible(vote(samples), self.hist.grip, self.params.gripper_min)
         changed = changed_rows(chunk, out)
         if not changed:
             return chunk
         self._intervened(step, "vote", len(changed))
         self._log({"step": step, "kind": "chunk", "chosen": f"vote{len(samples)}", "accepted": True,
                    "why": "requery-only: vote over every query", "extra_queries": n,
-                   "changed": [{"i": i, "before": vec(chunk[i]), "after": vec(out[i])} for i in changed]})
+                   "changed": change_log(chunk, out, changed)})
         return out

@@ -8,6 +8,9 @@ Three ways to turn a suspicious chunk into a better one, cheapest first:
   the median of the chunk's other actions (gripper by their majority), then projected;
 - `vote`: re-query the backbone (each re-query is a fresh draw of the action channel) and take the per-axis median
   of all samples, the gripper by majority sign (robust to a corrupted minority of samples).
+
+Whatever a repair proposes passes `admissible` before it is scored: a median of out-of-bounds samples, or a raw
+re-query sample, is itself out of bounds, and the guard must never emit what it exists to prevent.
 """
 
 from __future__ import annotations
@@ -18,6 +21,34 @@ from collections import Counter
 import numpy as np
 
 from harness.guard.rcrm.features import POS_SCALE, ChunkFeatures, History, Workspace
+
+
+def admissible(chunk: np.ndarray, prev_grip: float, gripper_min: float) -> np.ndarray:
+    """The chunk with every action executable: arm axes finite (else 0, no motion) and clipped to [-1, 1]; a
+    gripper command that is not finite, zero or weaker than `gripper_min` takes the command before it
+    (`prev_grip`, then the chunk's own), and is clipped to [-1, 1]."""
+    a = np.array(chunk, dtype=np.float64).reshape(-1, 7)
+    a[:, :6] = np.where(np.isfinite(a[:, :6]), np.clip(a[:, :6], -1.0, 1.0), 0.0)
+    prev = 1.0 if prev_grip > 0 else -1.0
+    for i in range(len(a)):
+        g = a[i, 6]
+        if not is_gripper_command(g, gripper_min):
+            a[i, 6] = prev
+        else:
+            a[i, 6] = min(1.0, max(-1.0, g))
+            prev = 1.0 if g > 0 else -1.0
+    return a
+
+
+def is_gripper_command(g: float, gripper_min: float) -> bool:
+    return bool(np.isfinite(g) and g != 0 and abs(g) >= gripper_min)
+
+
+def is_admissible(chunk: np.ndarray, gripper_min: float) -> bool:
+    """Every action finite, inside [-1, 1], with a gripper command robosuite reads as open or close."""
+    a = np.asarray(chunk, dtype=np.float64).reshape(-1, 7)
+    return bool(np.all(np.isfinite(a)) and np.all(np.abs(a) <= 1.0)
+                and all(is_gripper_command(g, gripper_min) for g in a[:, 6]))
 
 
 def project(f: ChunkFeatures, hist: History, workspace: Workspace | None, gripper_min: float, dwell: int,

@@ -1,8 +1,12 @@
 """Calibrations that ship with rcrm-harness, so that `--guard on` on the embedded default backbone is the calibrated
 guard out of the box.
 
-One file per (backbone, suite), made by `rcrm-harness calibrate` with the backbone's default options on init states
-40-49 (evaluate on 0-39). It is used only when the run gives no `--calibration`, runs that backbone with default
+One file per (backbone, suite), made by `rcrm-harness calibrate` with the backbone's default options on its default
+fresh placements (`--init fresh:10`: ten seeded placements per task, none of them an official init state), so any
+official init state is an evaluation episode:
+
+    rcrm-harness calibrate --suite spatial --backbone scripted --init fresh:10 --out scripted-libero_spatial.json
+    gzip -9 -n scripted-libero_spatial.json It is used only when the run gives no `--calibration`, runs that backbone with default
 options on that suite, and names the `rcrm` guard; `--calibration none` runs the uncalibrated (rule-only) guard.
 """
 
