@@ -13,13 +13,17 @@ official ones read `i<j>`, so they can never be confused with (or paired against
 also refuses a placement that happens to equal an official state.
 
 Anything that wants episodes the official evaluation never uses (calibration, demonstration export, data
-collection) asks for `fresh:N`; `init_key` names one episode's scene for overlap checks.
+collection) asks for `fresh:N` on the command line, or calls `placement(suite, task, j, seed)` for the env's
+`reset` and `sample_states` for the init-state arrays themselves; `init_key` names one episode's scene for overlap
+checks.
 """
 
 from __future__ import annotations
 
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Any
 
 from harness.errors import UsageError
 from harness.rng import stable_hash
@@ -57,6 +61,27 @@ def parse_fresh(text: str) -> tuple[int, int]:
 def placement_seed(suite: str, task_id: int, index: int, seed: int) -> int:
     """NumPy's global seed for fresh placement `index` of a task (a 32-bit value, as `np.random.seed` takes)."""
     return int(stable_hash(f"fresh-placement|{suite}|{task_id}|{index}|{seed}", digits=8), 16)
+
+
+def placement(suite: str, task_id: int, index: int, seed: int) -> FreshPlacement:
+    """Fresh placement `index` of a task, ready for `TaskEnv.reset`."""
+    return FreshPlacement(index, placement_seed(suite, task_id, index, seed))
+
+
+def sample_states(suite: Any, task_id: int, indices: Iterable[int], seed: int = 0) -> list[Any]:
+    """The init-state arrays of fresh placements (what an episode on them starts from), sampled on one env of the
+    suite's task: the same arrays every time, whatever else that env ran."""
+    if not getattr(suite, "fresh_placements", False):
+        raise UsageError(f"suite {suite.name} cannot sample fresh placements")
+    env = suite.make_env(task_id)
+    try:
+        out = []
+        for j in indices:
+            env.reset(placement(suite.name, task_id, j, seed), j)
+            out.append(env.state())
+        return out
+    finally:
+        env.close()
 
 
 def init_token(source: str, index: int, seed: int | None) -> str:

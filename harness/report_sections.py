@@ -159,6 +159,7 @@ def cost_section(report: Report, run: RunData, h: int) -> None:
             _num(iv.get("total")), _num(iv.get("mean"), 2), str(iv.get("episodes_nonzero", "-")),
             _num(eq.get("total")), _num(eq.get("mean"), 2), _num(lat.get("mean"), 3),
             _num(pc.get("backbone_queries_per_episode"), 1, signed=True),
+            _num(g.get("channel_redraws_mean"), 1),
             _num(pc.get("wall_s_per_episode"), 2, signed=True),
         ])
         if c:
@@ -170,9 +171,12 @@ def cost_section(report: Report, run: RunData, h: int) -> None:
     report.add(Heading(h, "Guard interventions and cost"),
                Table(["condition", "guard", "episodes", "interventions", "per episode", "episodes with any",
                       "extra queries", "per episode", "added latency s/episode",
-                      "backbone queries/episode vs unguarded", "wall s/episode vs unguarded"], rows,
+                      "backbone calls/episode vs unguarded", "channel re-draws/episode",
+                      "wall s/episode vs unguarded"], rows,
                      "From the guarded records' guard_report (interventions, extra_queries, added_latency_s), and "
-                     "the measured difference in backbone queries and wall time per episode."))
+                     "the measured difference in backbone calls (compute a deployment pays) and wall time per "
+                     "episode; channel re-draws are re-queries of a deterministic backbone answered with the "
+                     "loop's chunk (only the stressed channels drew again; no backbone compute)."))
     if labels:
         report.add(Image(f"guard-cost-{slug(run.run_id)}", plots.guard_cost_plot(labels, iv_means, eq_means),
                          "guard interventions and extra queries per episode"))

@@ -21,7 +21,7 @@ from harness.config import Resolved, RunConfig, StressCondition, resolve
 from harness.env import TaskEnv
 from harness.episode import WAIT_STEPS, EpisodeOutcome, actions_digest, run_episode
 from harness.guard.base import GuardLayer
-from harness.init_source import OFFICIAL, FreshPlacement, init_key, init_token, placement_seed
+from harness.init_source import OFFICIAL, FreshPlacement, init_key, init_token, placement
 from harness.policy import BackboneLayer, Layer
 from harness.records import EpisodeRecord
 from harness.registry import build_registry
@@ -165,8 +165,7 @@ class EpisodeRunner:
         cfg = self.config
         if cfg.init_source == OFFICIAL:
             return self.suite.init_states(spec.task_id)[spec.init_index]
-        seed = placement_seed(self.suite.name, spec.task_id, spec.init_index, cfg.init_seed or 0)
-        return FreshPlacement(spec.init_index, seed)
+        return placement(self.suite.name, spec.task_id, spec.init_index, cfg.init_seed or 0)
 
     def _video(self, spec: EpisodeSpec, policy: Layer) -> EpisodeVideo | None:
         """The frame writer when this episode is among the first `--video N` of its (condition, arm), else None.

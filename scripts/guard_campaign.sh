@@ -28,7 +28,9 @@ G="--suite spatial --guard on --calibration $CAL"
 run clean $G --init "$INITS" --stress none
 run action-s3 $G --init "$INITS" --stress action --severity 3
 for s in 1 2 4 5; do run action-s$s $G --init "$INITS" --stress action --severity $s; done
-# Ablations on fewer init states (time); `full` again on those episodes, so every row shares its pairs.
+# Ablations on fewer init states (time); `full` again on those episodes, so every row shares its pairs (the
+# severity-3 run itself when it covered the same init states).
+[ "$ABL_INITS" = "$INITS" ] && [ ! -e "$OUT/abl-full" ] && ln -s action-s3 "$OUT/abl-full"
 for v in full no-rule no-heuristic no-center requery-only clip-only; do
   run abl-$v $G --init "$ABL_INITS" --stress action --severity 3 --guard-opt variant=$v
 done

@@ -212,6 +212,27 @@ def test_diffusion_with_history_steps_one_action_at_a_time_and_repeats(folders, 
     assert not np.array_equal(backbone.act(real_obs), runs[0][:1])  # another episode draws other noise
 
 
+def test_which_policies_resample_on_a_requery(folders, real_obs, tmp_path):
+    """Diffusion samples noise (a re-query is a fresh sample), ACT's inference latent is zero (the same chunk);
+    in step mode no policy re-samples (a second select_action would pop its queue)."""
+    from plugins.lerobot_policy import samples_at_inference
+
+    act = loaded(folders["act"], n_action_steps=10)
+    act.reset("pick up the black bowl", CONTEXT)
+    assert act.stochastic is False and act.describe()["stochastic"] is False
+    assert np.array_equal(act.act(real_obs), act.act(real_obs))
+    chunked = loaded(save_policy(tmp_path / "diffusion-1", "diffusion", n_obs_steps=1))
+    chunked.reset("pick up the black bowl", CONTEXT)
+    assert chunked.describe()["query_mode"] == "chunk" and chunked.stochastic is True
+    assert not np.allclose(chunked.act(real_obs), chunked.act(real_obs))  # new noise, same observation
+    assert loaded(folders["diffusion"]).stochastic is False  # n_obs_steps = 2: step mode
+    from types import SimpleNamespace
+
+    assert samples_at_inference(SimpleNamespace(type="pi0_fast", temperature=0.7))
+    assert not samples_at_inference(SimpleNamespace(type="pi0_fast", temperature=0.0))
+    assert samples_at_inference(SimpleNamespace(type="smolvla")) and not samples_at_inference(SimpleNamespace(type="act"))
+
+
 # -- real episodes through the CLI ----------------------------------------------------------------------------------
 @pytest.mark.parametrize(
     "kind, opts, steps, chunk, workers",
@@ -228,7 +249,7 @@ def test_a_policy_runs_a_real_libero_episode(folders, tmp_path, kind, opts, step
     assert result.returncode == 0, result.stderr[-3000:]
     record = json.loads((out / "records.jsonl").read_text().splitlines()[0])
     assert record["error"] is None and record["backbone"] == "lerobot" and record["steps"] == steps
-    assert record["policy_queries"] == steps // chunk and record["clipped_actions"] == 0
+    assert record["policy_queries"] == steps // chunk and record["out_of_bounds_actions"] == 0
     traj = np.load(out / record["trajectory"])
     executed = traj["executed"]
     assert executed.shape == (steps, 7) and np.all(np.abs(executed) <= 1) and np.abs(executed).max() > 0

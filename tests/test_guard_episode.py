@@ -104,7 +104,9 @@ def test_guard_on_for_the_default_backbone_uses_the_shipped_calibration(tmp_path
     shipped = SHIPPED_DIR / "scripted-libero_spatial.json.gz"
     data = read(shipped)
     assert data["backbone"] == "scripted" and data["suite"] == "libero_spatial" and data["backbone_opts"] == {}
-    assert set(data["inits"]) == set(range(40, 50))
+    # fresh placements only: no official init state is a calibration episode
+    assert data["init_source"] == "fresh" and data["init_seed"] == 0 and set(data["inits"]) == set(range(10))
+    assert data["command"][1:3] == ["calibrate", "--suite"] and "fresh:10" in data["command"]
     base = ("run", "--suite", "spatial", "--tasks", "0", "--init", "0", "--max-steps", "16", "--guard", "on",
             "--workers", "0", "--no-progress")
     reports = {}
