@@ -11,7 +11,7 @@ from tests.conftest import run_cli
 
 def test_a_short_real_loop_collects_labels_fits_and_reconnects(tmp_path):
     out = tmp_path / "value"
-    proc = run_cli("rest", "--suite", "spatial", "--tasks", "0", "--init", "0-2", "--stress", "gripper-flip",
+    proc = run_cli("rest", "--suite", "spatial", "--tasks", "0", "--init", "fresh:3", "--stress", "gripper-flip",
                    "--rounds", "2", "--max-steps", "48", "--workers", "1", "--no-progress", "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     summary = json.loads((out / "rest.json").read_text())["rounds"]
@@ -40,3 +40,10 @@ def test_rest_refuses_bad_input_in_one_line(tmp_path):
     assert proc.returncode == 2 and "--rounds 0" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
     proc = run_cli("rest", "--suite", "spatial")
     assert proc.returncode == 2 and "--out is required" in proc.stderr
+
+
+def test_each_round_collects_on_placements_of_its_own():
+    from harness.commands.rest import round_init
+
+    assert [round_init("fresh:20", r) for r in (1, 2, 3)] == ["fresh:20@0", "fresh:20@1", "fresh:20@2"]
+    assert round_init("fresh:5@7", 2) == "fresh:5@8" and round_init("0-9", 3) == "0-9"

@@ -86,6 +86,8 @@ def main(args: argparse.Namespace) -> int:
         "privileged_demonstrator": any(r.privileged for r in records),
         "tasks": list(config.tasks),
         "init": args.init,
+        "init_source": config.init_source,
+        "init_seed": config.init_seed,
         "inits": list(config.inits),
         "seed": config.seed,
         "stress": [c.stress_id for c in config.conditions],

@@ -10,7 +10,8 @@ fit (a calibrated failure predictor for the `neural` channel and V(s') for the `
 transition so far, with held-out episodes) -> reconnect (`<out>/round-R/neural.npz`, `value.npz`, `model_card.json`;
 the next round's guard loads them, and so can any run: `--guard-opt neural=... value=...`).
 
-The collection guard records and scores but never changes an action, so each round's trajectories are the
+Each round collects on placements of its own (`fresh:N@S` becomes `fresh:N@S+R-1` in round R). The collection
+guard records and scores but never changes an action, so each round's trajectories are the
 backbone's own under the training stress (the learned channels steer evaluation runs, not collection).
 """
 
@@ -49,10 +50,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=main)
 
 
+def round_init(init: str, round_: int) -> str:
+    """Fresh placements of a round of their own (`fresh:N@seed+round-1`); any other init source as given."""
+    from harness.init_source import is_fresh_spec, parse_fresh
+
+    if not is_fresh_spec(init):
+        return init
+    count, seed = parse_fresh(init)
+    return f"fresh:{count}@{seed + round_ - 1}"
+
+
 def _round_argv(args: argparse.Namespace, run_dir: Path, round_: int, previous: Path | None) -> list[str]:
-    argv = ["run", "--suite", args.suite, "--backbone", args.backbone, "--init", args.init, "--stress", args.stress,
+    argv = ["run", "--suite", args.suite, "--backbone", args.backbone, "--init", round_init(args.init, round_),
+            "--stress", args.stress,
             "--guard", "rcrm", "--guard-opt", "variant=record", "--out", str(run_dir), *forwarded_run_argv(args)]
-    # every round draws its own stress realisations (and placements, where the init source is seeded by the run)
+    # every round draws its own stress realisations (and, from fresh:N, its own placements)
     argv[argv.index("--seed") + 1] = str(args.seed + round_ - 1)
     if previous is not None:
         argv += ["--guard-opt", f"neural={previous / 'neural.npz'}", "--guard-opt", f"value={previous / 'value.npz'}"]
