@@ -48,6 +48,12 @@ class Guard(abc.ABC):
         evaluates on them can say so; empty when the guard cannot tell."""
         return set()
 
+    @classmethod
+    def audit(cls, report: dict[str, Any], params: Any) -> list[str] | None:
+        """Problems with one episode's decisions against the guard's own stated rules (`rcrm-harness audit`);
+        [] when every decision holds, None when this guard keeps no decision records it could be audited on."""
+        return None
+
     def load(self, calibration_path: str | None) -> None:
         """Once per worker; `calibration_path` is the file from `rcrm-harness calibrate`, or None."""
 

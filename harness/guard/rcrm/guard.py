@@ -67,6 +67,33 @@ class RcrmGuard(Guard):
         self._reset_episode(None)
 
     # -- lifecycle -------------------------------------------------------------------------------------------------
+    @classmethod
+    def audit(cls, report: dict[str, Any], params: RcrmParams) -> list[str]:
+        """Every accepted chunk repair lowered rho by at least `risk_threshold` within C_max (per step and episode).
+
+        Read from the report's `repairs` log ([step, rho before, rho after, extra queries] of every accepted chunk
+        repair, kept whatever `log_limit` drops of the full decision records)."""
+        problems = []
+        repairs = report.get("repairs")
+        if repairs is None:
+            return ["the report has no repair log (a guard older than the audit): rerun to audit"]
+        for step, before, after, queries in repairs:
+            if after is None or before is None or before - after < params.risk_threshold - 1e-6:
+                problems.append(f"step {step}: rho {before} -> {after} lowers the risk by less than "
+                                f"risk_threshold {params.risk_threshold}")
+            if queries > params.max_queries_step:
+                problems.append(f"step {step}: {queries} extra queries > max_queries_step {params.max_queries_step}")
+        if int(report.get("extra_queries") or 0) > params.max_queries_episode:
+            problems.append(f"{report['extra_queries']} extra queries in the episode > max_queries_episode "
+                            f"{params.max_queries_episode}")
+        return problems
+
+    @property
+    def risk_source(self) -> str:
+        if self.center.neural is not None and self.sw.score:
+            return "failure predictor"
+        return "clean p-value" if self.fitted.calibrated else "rules"
+
     def load(self, calibration_path: str | None) -> None:
         self.center.neural = load_model(self.params.neural, "neural")
         self.center.value = load_model(self.params.value, "value")
@@ -92,6 +119,7 @@ class RcrmGuard(Guard):
         self.by: dict[str, int] = {}
         self.steps: list[int] = []
         self.decisions: list[dict[str, Any]] = []
+        self.repairs: list[list[Any]] = []
         self.dropped = 0
         self.trace: list[dict[str, Any]] = []
         self.trace_dropped = 0
@@ -146,6 +174,7 @@ class RcrmGuard(Guard):
             "added_latency_s": round(self.latency, 4),
             "intervention_steps": self.steps[:STEP_LIMIT],
             "decisions": self.decisions,
+            "repairs": self.repairs,
             "decisions_dropped": self.dropped,
             "trace": self.trace,
             "trace_dropped": self.trace_dropped,
@@ -184,15 +213,17 @@ class RcrmGuard(Guard):
         centered = raw - mu
         hits = (f.rule > EPS) if self.sw.rule else np.zeros_like(f.rule, dtype=bool)
         hit_any = hits.any(axis=1)
+        # rho, the paper's risk: the failure predictor's calibrated probability when one is loaded (the chunk's
+        # worst action); without one, the clean calibration's p-value turned into a risk.
+        fp = self.center.failure_probability(f)
         if self.fitted.calibrated:
             assert self.fitted.chunk_ref is not None and self.fitted.action_ref is not None
             pv = self.fitted.chunk_ref.p_value(float(centered.min()))
-            risk = risk_of_p(pv, p.risk_decades)
+            risk = float(fp.max()) if fp is not None else risk_of_p(pv, p.risk_decades)
             action_p = np.array([self.fitted.action_ref.p_value(float(c)) for c in centered])
             flagged = pv <= p.false_alarm
         else:
             # Out of the box: no clean reference, so only hard rules (and a learned failure predictor) count.
-            fp = self.center.failure_probability(f)
             risk = float(fp.max()) if fp is not None else 0.0
             pv = 1.0 - risk
             action_p = 1.0 - fp if fp is not None else np.ones(len(raw))
@@ -285,6 +316,7 @@ class RcrmGuard(Guard):
         if accepted:
             assert chosen is not None
             self._intervened(step, chosen.name.split("+")[0].split("(")[0].rstrip("0123456789"), len(changed))
+            self.repairs.append([step, num(ev.risk, 6), num(chosen.ev.risk, 6), queries])
             why = (f"risk {ev.risk:.3f} -> {chosen.ev.risk:.3f} with {chosen.name} "
                    f"(reduction >= {p.risk_threshold}, {queries} extra queries)")
         else:
@@ -302,6 +334,9 @@ class RcrmGuard(Guard):
             "candidates": [{"name": c.name, "queries": c.queries, **brief(c.ev)} for c in cands],
             "chosen": chosen.name if chosen is not None else "received",
             "accepted": accepted,
+            "rho_before": num(ev.risk, 6),
+            "rho_after": num(chosen.ev.risk, 6) if chosen is not None else None,
+            "risk_source": self.risk_source,
             "why": why,
             "changed": change_log(chunk, out, changed),
             "extra_queries": queries,
