@@ -30,6 +30,8 @@ from harness.guard.rcrm.features import RULES, History, Workspace, compute, phas
 from harness.guard.rcrm.mlp import load_model
 from harness.guard.rcrm.params import RcrmParams, switches
 from harness.guard.rcrm.repair import Budget, admissible, plan_fallback, project, vote
+from harness.guard.rcrm.search import Search, SearchBudget, run_search
+from harness.rng import keyed_generator
 
 TRACE_LIMIT = 64
 STEP_LIMIT = 400
@@ -106,6 +108,8 @@ class RcrmGuard(Guard):
     def _reset_episode(self, context: EpisodeContext | None) -> None:
         p = self.params
         self.task_id = context.task_id if context is not None else 0
+        self.episode_key = (context.suite, context.task_id, context.init_index, context.seed) if context else ()
+        self.evaluations = 0
         self.hist = History()
         self.cc = ContextCenter(self.fitted.priors, p.prior_count, enabled=self.sw.center)
         self.budget = Budget(p.max_queries_step, p.max_queries_episode, p.max_latency_s)
@@ -170,6 +174,7 @@ class RcrmGuard(Guard):
             "interventions_by": dict(sorted(self.by.items())),
             "kept_flagged": self.kept_flagged,
             "extra_queries": self.budget.used,
+            "reward_center_evaluations": self.evaluations,
             "budget_refused": self.budget.refused,
             "added_latency_s": round(self.latency, 4),
             "intervention_steps": self.steps[:STEP_LIMIT],
@@ -205,6 +210,7 @@ class RcrmGuard(Guard):
 
     def _evaluate(self, chunk: np.ndarray, proprio: np.ndarray, key: str) -> Eval:
         p = self.params
+        self.evaluations += 1
         f = compute(chunk, self.hist, proprio, self.workspace, p.gripper_min, self.fitted.dwell,
                     self.fitted.strict_switch)
         raw, channels = self.center.raw(f)
@@ -279,7 +285,12 @@ class RcrmGuard(Guard):
         best = min(cands, key=Candidate.order) if cands else None
         queries = 0
         refused = False
-        if sw.vote and self._want_more(ev, best):
+        search_log = None
+        if p.repair != "vote" and self._want_more(ev, best):
+            queries, found, search_log = self._search(chunk, obs.proprio, key, step, requery)
+            cands += found
+            best = min(cands, key=Candidate.order) if cands else None
+        elif sw.vote and self._want_more(ev, best):
             samples = [np.asarray(chunk, dtype=np.float64)]
             while self._want_more(ev, best):
                 n = min(p.votes, self.budget.available(step))
@@ -300,7 +311,7 @@ class RcrmGuard(Guard):
                     pj = project(vev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, obs.proprio[:3])
                     cands.append(self._candidate(f"vote{len(samples)}+project", pj, obs.proprio, key, queries))
                 best = min(cands, key=Candidate.order)
-        if sw.plan and self._want_more(ev, best) and queries == 0:
+        if sw.plan and p.repair == "vote" and self._want_more(ev, best) and queries == 0:
             base = best.ev if best is not None else ev
             planned = self._plan(base, obs.proprio, key)
             if planned is not None:
@@ -315,7 +326,8 @@ class RcrmGuard(Guard):
             out = chunk
         if accepted:
             assert chosen is not None
-            self._intervened(step, chosen.name.split("+")[0].split("(")[0].rstrip("0123456789"), len(changed))
+            self._intervened(step, chosen.name.split("#")[0].split("+")[0].split("(")[0].rstrip("0123456789"),
+                             len(changed))
             self.repairs.append([step, num(ev.risk, 6), num(chosen.ev.risk, 6), queries])
             why = (f"risk {ev.risk:.3f} -> {chosen.ev.risk:.3f} with {chosen.name} "
                    f"(reduction >= {p.risk_threshold}, {queries} extra queries)")
@@ -340,8 +352,31 @@ class RcrmGuard(Guard):
             "why": why,
             "changed": change_log(chunk, out, changed),
             "extra_queries": queries,
+            **({"search": search_log} if search_log else {}),
         })
         return out
+
+    def _search(self, chunk: np.ndarray, proprio: np.ndarray, key: str, step: int,
+                requery: Requery) -> tuple[int, list[Candidate], dict[str, Any]]:
+        """A search repair (`repair=` other than vote) within the step's query budget and `max_evals` evaluations."""
+        p = self.params
+        safe = lambda c: admissible(c, self.hist.grip, p.gripper_min)  # noqa: E731
+
+        def score(c: np.ndarray) -> tuple[tuple[float, float], Eval]:
+            ev = self._evaluate(c, proprio, key)
+            return (round(ev.risk, 9), -float(np.mean(ev.centered))), ev
+
+        budget = SearchBudget(calls=self.budget.available(step), evals=p.max_evals)
+        search = Search(safe(chunk), requery, score, safe, budget,
+                        keyed_generator("rcrm-search", *self.episode_key, step))
+        run_search(p.repair, search)
+        if budget.spent_calls:
+            self.budget.spend(step, budget.spent_calls)
+        ranked = sorted(search.proposals, key=lambda pr: pr.score)[:3]
+        found = [Candidate(pr.name, pr.payload, budget.spent_calls) for pr in ranked]  # type: ignore[arg-type]
+        log = {"strategy": p.repair, "backbone_calls": budget.spent_calls, "evaluations": budget.spent_evals,
+               "budget": {"calls": budget.calls, "evals": budget.evals}}
+        return budget.spent_calls, found, log
 
     def _candidate(self, name: str, chunk: np.ndarray, proprio: np.ndarray, key: str, queries: int) -> Candidate:
         """A repair's proposal, made admissible (finite, inside the bounds, a valid gripper command), then scored."""

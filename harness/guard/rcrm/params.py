@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from harness.guard.rcrm.search import STRATEGIES
 from harness.params import param
 
 VARIANTS = ("full", "no-rule", "no-heuristic", "no-center", "requery-only", "clip-only", "record")
@@ -40,6 +41,9 @@ class RcrmParams:
     max_latency_s: float = param(0.0, lo=0.0, hi=1e6, help="C_max: added wall time per episode (0 = no cap; "
                                  "a cap makes decisions depend on machine speed)")
     votes: int = param(2, lo=1, hi=16, help="re-queries per vote round")
+    repair: str = param("vote", choices=STRATEGIES, help="how a flagged chunk is repaired: the re-query vote, or a "
+                        "search (best-of-n, cem, beam, puct, random-shooting; see harness/guard/rcrm/search.py)")
+    max_evals: int = param(16, lo=1, hi=100000, help="reward-center evaluations one search repair may spend")
     context: tuple[str, ...] = param(("task", "phase"), choices=CONTEXT_PARTS, help="what the context key is made of")
     bucket: int = param(40, lo=1, hi=10000, help="policy steps per step bucket of the context key")
     prior_count: int = param(8, lo=0, hi=1000000, help="weight (in samples) of the calibrated context mean")
