@@ -25,8 +25,9 @@ Conventions every backbone receives (checked once, before the first episode):
 from __future__ import annotations
 
 import abc
+import copy
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -107,6 +108,9 @@ class Backbone(abc.ABC):
     Params: ClassVar[type] = NoParams
     # The extra to install (`pip install rcrm-harness[<extra>]`) when its imports are missing; None = always present.
     extra: ClassVar[str | None] = None
+    # How many queries (of different clients of `rcrm-harness serve`) `act_batch` answers in one forward pass. 1 = no
+    # batching; a backbone may raise it on its instance in `load()` when it depends on what was loaded.
+    max_batch: int = 1
 
     def __init__(self, params: Any) -> None:
         self.params = params
@@ -133,6 +137,31 @@ class Backbone(abc.ABC):
     def describe(self) -> dict[str, Any]:
         """Facts for the manifest and records: checkpoint path and digest, device, dtype, library versions."""
         return {}
+
+    def episode_report(self) -> dict[str, Any] | None:
+        """Facts about the episode that just ended, for its record's `backbone_report` (None: nothing to say).
+        Keys ending in `_s`/`_ms` are timings, which record comparisons ignore."""
+        return None
+
+    @classmethod
+    def gpu_count(cls, params: Any) -> int:
+        """How many GPUs this backbone would run on here with these options (0: the CPU). `run --workers N` then
+        shares one served model per GPU among its workers instead of loading a copy in each."""
+        return 0
+
+    # -- serving several clients from one loaded model (`rcrm-harness serve`) ---------------------------------------
+    def session(self) -> "Backbone":
+        """Another client's view of this loaded backbone: it shares the weights and keeps its own episode state.
+
+        The default is a shallow copy, right for a backbone whose `reset` rebinds (never mutates in place) whatever
+        it keeps per episode; a backbone holding per-episode state inside a shared object overrides it."""
+        return copy.copy(self)
+
+    def act_batch(self, sessions: Sequence["Backbone"], observations: Sequence[Observation]) -> list[np.ndarray]:
+        """One chunk per (session, observation), each what `session.act(observation)` returns alone. Called on the
+        loaded backbone with at most `max_batch` sessions made by its `session()`; override it to run one forward
+        pass."""
+        return [s.act(o) for s, o in zip(sessions, observations)]
 
 
 @dataclass

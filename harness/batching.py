@@ -1,140 +1,122 @@
-"""Optional batching hook: one backbone answers the queries of several workers in one call.
+"""Micro-batching for `rcrm-harness serve`: the queries of several clients go through the model together.
 
-A backbone that can batch (a LeRobot policy on a GPU, say) implements `BatchingBackbone`: a `max_batch` and
-`act_batch(requests)`, which returns one chunk per request, each exactly what `act` would have returned for that
-request alone (same instruction, context and observation). Backbones without it are served one query at a time by
-their own worker, as always; that stays the default (OpenVLA-OFT supports batch size 1 only).
-
-The transport is deliberately small: `BatchServer` owns the backbone and one `multiprocessing` connection per
-worker; `BatchClient` stands in for the backbone inside a worker (it is a `Backbone`: `reset` remembers the
-episode, `act` sends the query and waits). The server collects the queries that are waiting, gives the others
-`max_wait_s` to arrive when the batch is not full, and calls `act_batch` once.
-
-What exists and what does not: the interface, the server, the client and a test with a toy batching backbone over
-real processes (`tests/test_workers_batching.py`). The local process pool does not start a server yet: wiring it
-in means one extra process holding the backbone and `EpisodeRunner` building a `BatchClient` instead of the
-backbone, which the pool's crash handling must then cover too.
+Every call into the served backbone runs on one thread, the model's (torch and most backbones are not safe to call
+from several threads at once, and one thread keeps one forward pass at a time on the device). Each connection
+submits its resets and queries here; the model thread takes the oldest waiting query, then waits at most
+`max_wait_s` for others to arrive while fewer than `backbone.max_batch` are waiting, and answers them all with one
+`act_batch` call. A backbone that declares no batching (`max_batch = 1`) is called once per query, in arrival
+order, without waiting. Resets run in arrival order between batches.
 """
 
 from __future__ import annotations
 
+import queue
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable
+from concurrent.futures import Future
 from dataclasses import dataclass, field
-from multiprocessing.connection import Connection, wait
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 
-from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
+from harness.backbone import Backbone, Observation
 
 
 @dataclass
-class BatchRequest:
-    """One query: which episode asks (for backbones that keep per-episode state) and what it sees."""
-
-    instruction: str
-    context: EpisodeContext
-    obs: Observation
-
-
-@runtime_checkable
-class BatchingBackbone(Protocol):
-    """What a backbone adds to be served in batches."""
-
-    max_batch: int
-
-    def act_batch(self, requests: Sequence[BatchRequest]) -> list[np.ndarray]:
-        """One chunk per request, in order; each equal to what a lone query would get."""
-        ...
+class _Job:
+    future: Future
+    session: Backbone
+    obs: Observation | None = None  # None: a control call (`run`) rather than a query
+    run: Callable[[], Any] | None = None
+    enqueued: float = field(default_factory=time.perf_counter)
 
 
-def batch_size(backbone: Any) -> int:
-    """How many queries `backbone` takes at once (1 unless it implements `BatchingBackbone`)."""
-    if isinstance(backbone, BatchingBackbone):
-        return max(1, int(backbone.max_batch))
-    return 1
+@dataclass(frozen=True)
+class Answer:
+    """A query's chunk, with what it cost on the server."""
+
+    chunk: np.ndarray
+    batch_size: int
+    wait_s: float  # from submission to the start of its forward pass
+    infer_s: float  # the forward pass it was part of
 
 
-@dataclass
-class BatchServer:
-    """Serves one backbone to the workers at the other ends of `conns` until every one has closed."""
+class MicroBatcher:
+    """Owns the model thread of one loaded backbone."""
 
-    backbone: Any
-    conns: list[Connection]
-    max_wait_s: float = 0.005
-    batches: list[int] = field(default_factory=list)  # size of every call made, for tests and benchmarks
+    def __init__(self, backbone: Backbone, max_wait_s: float = 0.005, max_batch: int | None = None) -> None:
+        self.backbone = backbone
+        self.max_wait_s = max(0.0, max_wait_s)
+        self.limit = max(1, int(max_batch if max_batch is not None else getattr(backbone, "max_batch", 1)))
+        self.batches: list[int] = []  # the size of every forward pass, for tests and benchmarks
+        self._jobs: queue.Queue[_Job | None] = queue.Queue()
+        self._thread = threading.Thread(target=self._loop, name="model", daemon=True)
+        self._thread.start()
 
-    def __post_init__(self) -> None:
-        if not isinstance(self.backbone, BatchingBackbone):
-            raise TypeError(f"{type(self.backbone).__name__} does not implement BatchingBackbone (max_batch, act_batch)")
+    # -- called from any thread -------------------------------------------------------------------------------------
+    def call(self, session: Backbone, fn: Callable[[], Any]) -> Future:
+        """Run `fn` (a session's reset, say) on the model thread, after everything submitted before it."""
+        job = _Job(Future(), session, run=fn)
+        self._jobs.put(job)
+        return job.future
 
-    def serve(self) -> None:
-        open_conns = list(self.conns)
-        limit = batch_size(self.backbone)
-        while open_conns:
-            waiting: list[tuple[Connection, BatchRequest]] = []
-            deadline = None
-            while len(waiting) < limit:
-                idle = [c for c in open_conns if all(c is not w for w, _ in waiting)]
-                if not idle:
-                    break
-                timeout = None if deadline is None else max(0.0, deadline - time.monotonic())
-                ready = wait(idle, timeout)
-                if not ready:
-                    break
-                for conn in ready:
-                    try:
-                        waiting.append((conn, conn.recv()))
-                    except (EOFError, OSError):
-                        open_conns.remove(conn)
-                deadline = deadline or time.monotonic() + self.max_wait_s
-            if waiting:
-                self._answer(waiting[:limit])
-                for conn, request in waiting[limit:]:  # over the limit: served first next round
-                    self._answer([(conn, request)])
-
-    def _answer(self, waiting: list[tuple[Connection, BatchRequest]]) -> None:
-        requests = [r for _, r in waiting]
-        try:
-            chunks = self.backbone.act_batch(requests)
-            if len(chunks) != len(requests):
-                raise ValueError(f"act_batch returned {len(chunks)} chunks for {len(requests)} requests")
-            replies: list[Any] = [("ok", np.asarray(c)) for c in chunks]
-        except Exception as exc:  # noqa: BLE001 - the worker's episode records it, as if act() had raised
-            replies = [("error", f"{type(exc).__name__}: {exc}")] * len(waiting)
-        self.batches.append(len(waiting))
-        for (conn, _), reply in zip(waiting, replies):
-            conn.send(reply)
-
-
-class BatchClient(Backbone):
-    """The backbone as a worker sees it when a `BatchServer` holds the real one."""
-
-    name = "batch-client"
-    version = "1.0"
-
-    def __init__(self, conn: Connection, spec: BackboneSpec) -> None:
-        super().__init__(None)
-        self._conn = conn
-        self._spec = spec
-        self._episode: tuple[str, EpisodeContext] | None = None
-
-    def spec(self) -> BackboneSpec:
-        return self._spec
-
-    def reset(self, instruction: str, context: EpisodeContext) -> None:
-        self._episode = (instruction, context)
-
-    def act(self, obs: Observation) -> np.ndarray:
-        if self._episode is None:
-            raise RuntimeError("act() before reset()")
-        # The privileged view holds the live simulator; it cannot cross a process boundary.
-        self._conn.send(BatchRequest(*self._episode, obs.replace(privileged=None)))
-        status, value = self._conn.recv()
-        if status != "ok":
-            raise RuntimeError(f"batched backbone failed: {value}")
-        return value
+    def query(self, session: Backbone, obs: Observation) -> Future:
+        """A future for `session`'s chunk (an `Answer`), batched with whatever else is waiting."""
+        job = _Job(Future(), session, obs=obs)
+        self._jobs.put(job)
+        return job.future
 
     def close(self) -> None:
-        self._conn.close()
+        self._jobs.put(None)
+        self._thread.join(timeout=10)
+
+    # -- the model thread -------------------------------------------------------------------------------------------
+    def _loop(self) -> None:
+        pending: list[_Job | None] = []  # taken from the queue while a batch was being collected, not yet run
+        while True:
+            job = pending.pop(0) if pending else self._jobs.get()
+            if job is None:
+                return
+            if job.obs is None:
+                self._control(job)
+                continue
+            batch = [job]
+            deadline = time.perf_counter() + self.max_wait_s
+            while len(batch) < self.limit:
+                remaining = deadline - time.perf_counter()
+                try:
+                    nxt = self._jobs.get(timeout=remaining) if remaining > 0 else self._jobs.get_nowait()
+                except queue.Empty:
+                    break
+                if nxt is None or nxt.obs is None:
+                    pending.append(nxt)  # a reset, or the end: after this batch, in arrival order
+                    break
+                batch.append(nxt)
+            self._answer(batch)
+
+    def _control(self, job: _Job) -> None:
+        try:
+            assert job.run is not None
+            job.future.set_result(job.run())
+        except BaseException as exc:  # noqa: BLE001 - the connection that asked reports it
+            job.future.set_exception(exc)
+
+    def _answer(self, batch: list[_Job]) -> None:
+        started = time.perf_counter()
+        try:
+            if len(batch) == 1:
+                chunks = [batch[0].session.act(batch[0].obs)]
+            else:
+                chunks = self.backbone.act_batch([j.session for j in batch], [j.obs for j in batch])
+            if len(chunks) != len(batch):
+                raise ValueError(f"act_batch returned {len(chunks)} chunks for {len(batch)} queries")
+        except BaseException as exc:  # noqa: BLE001 - every query of the batch fails with the backbone's error
+            for j in batch:
+                j.future.set_exception(exc)
+            self.batches.append(len(batch))
+            return
+        infer = time.perf_counter() - started
+        self.batches.append(len(batch))
+        for j, chunk in zip(batch, chunks):
+            j.future.set_result(Answer(np.asarray(chunk), len(batch), started - j.enqueued, infer))

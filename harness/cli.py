@@ -16,7 +16,7 @@ import sys
 import harness
 from harness.errors import UsageError
 
-COMMANDS = ("run", "list", "report", "check", "compare", "calibrate")
+COMMANDS = ("run", "list", "report", "check", "compare", "calibrate", "serve")
 
 
 class _Parser(argparse.ArgumentParser):

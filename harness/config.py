@@ -85,6 +85,10 @@ class RunConfig:
     address: str | None = None
     # Overrides the suite's official budget (short horizons for wiring tests); recorded in the protocol.
     max_steps: int | None = None
+    # auto: one served model shared by the workers for a GPU backbone, a copy per worker otherwise (harness.shared_model)
+    model_copies: str = "auto"
+    # Set by the run for its workers, never by the user: the 127.0.0.1 addresses of the shared model's servers.
+    served_at: tuple[str, ...] = ()
 
     @property
     def arms(self) -> tuple[str, ...]:

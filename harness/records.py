@@ -25,8 +25,9 @@ from typing import Any
 SCHEMA_VERSION = 1
 RECORD_TYPE = "episode"
 ARMS = ("unguarded", "guarded")
-# Fields that measure time and so differ between otherwise identical runs.
-TIMING_FIELDS = ("wall_s", "backbone_s")
+# Fields that measure time (or where the backbone ran: a server's address and latencies) and so differ between
+# otherwise identical runs.
+TIMING_FIELDS = ("wall_s", "backbone_s", "backbone_report")
 # Fields that name the run rather than describe the episode.
 IDENTITY_FIELDS = ("run_id",)
 
@@ -68,6 +69,7 @@ class EpisodeRecord:
     stress: list[dict[str, Any]] = field(default_factory=list)
     guard_report: dict[str, Any] | None = None
     trajectory: str | None = None
+    backbone_report: dict[str, Any] | None = None  # what the backbone said about the episode (a server's latencies)
     type: str = RECORD_TYPE
     schema_version: int = SCHEMA_VERSION
 
@@ -128,6 +130,7 @@ _TYPES: dict[str, tuple[type, ...]] = {
     "wall_s": (int, float), "backbone_s": (int, float), "error": (dict, type(None)), "pair_key": (str,),
     "actions_digest": (str,), "clipped_actions": (int,), "attempt": (int,), "render": (str,), "stress": (list,),
     "guard_report": (dict, type(None)), "trajectory": (str, type(None)), "type": (str,), "schema_version": (int,),
+    "backbone_report": (dict, type(None)),
 }
 
 

@@ -6,11 +6,14 @@ leaves any existing run directory untouched.
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import datetime as dt
 import json
 import sys
 import warnings
 from pathlib import Path
+from collections.abc import Iterator
 from typing import Any
 
 from harness.config import Resolved, RunConfig, resolve
@@ -20,6 +23,7 @@ from harness.manifest import build_manifest, protocol_differences
 from harness.progress import Progress
 from harness.records import EpisodeRecord, RecordError, read_records, write_json_atomic
 from harness.registry import Registry
+from harness.shared_model import SharedModel, gpu_count, start_shared_model, uses_shared_model
 from harness.runner import RunAborted, finalize_records, final_records, make_executor, pending, plan
 from harness.summary import summarize
 
@@ -94,6 +98,7 @@ def load_resume_config(run_dir: Path) -> tuple[RunConfig, list[str]]:
     for cond in cfg.pop("conditions_full", None) or []:
         conds.append(StressCondition(tuple((n, s, tuple(map(tuple, o))) for n, s, o in cond)))
     cfg.pop("conditions", None)
+    cfg.pop("served_at", None)  # a finished run's server addresses mean nothing to its resumption
     for key in ("tasks", "inits", "plugins"):
         cfg[key] = tuple(cfg[key])
     for key in ("backbone_opts", "guard_opts"):
@@ -118,6 +123,11 @@ def execute(
     manifest["config"]["conditions_full"] = [list(c.stressors) for c in config.conditions]
     ensure_gl()
     existing = prepare_run_dir(run_dir, resume, manifest)
+    shared = None
+    if uses_shared_model(config) and pending(config, existing):
+        shared = start_shared_model(config, gpu_count(config, registry))
+        manifest["backbone"]["shared_model"] = shared.describe()
+        config = dataclasses.replace(config, served_at=shared.addresses)
     if resume and existing:
         run_id = existing[0].run_id
         manifest["run_id"] = run_id
@@ -140,7 +150,7 @@ def execute(
     bar = Progress(total=len(todo), enabled=progress, arms=config.arms)
     executor = make_executor(config, run_id, str(run_dir))
     aborted: str | None = None
-    with RecordWriter(records_path) as writer:
+    with RecordWriter(records_path) as writer, _stopping(shared):
 
         def on_record(record: EpisodeRecord) -> None:
             writer.write(record)
@@ -171,6 +181,16 @@ def execute(
         return 1
     print_summary(summary, run_dir)
     return 0
+
+
+@contextlib.contextmanager
+def _stopping(shared: SharedModel | None) -> Iterator[None]:
+    """The run's shared model servers end with the run, however it ends."""
+    try:
+        yield
+    finally:
+        if shared is not None:
+            shared.stop()
 
 
 def print_summary(summary: dict[str, Any], run_dir: Path) -> None:

@@ -23,6 +23,7 @@ from harness.episode import WAIT_STEPS, EpisodeOutcome, actions_digest, run_epis
 from harness.guard.base import GuardLayer
 from harness.policy import BackboneLayer, Layer
 from harness.records import EpisodeRecord
+from harness.shared_model import make_backbone
 from harness.registry import build_registry
 from harness.stress_layers import build_stack
 from harness.video import EpisodeVideo, video_path
@@ -59,7 +60,7 @@ class EpisodeRunner:
         self.registry = build_registry(config.plugins)
         self.resolved: Resolved = resolve(config, self.registry)
         self.suite = self.resolved.suite_entry.cls()
-        self.backbone = self.resolved.backbone_entry.cls(self.resolved.backbone_params)
+        self.backbone = make_backbone(config, self.resolved.backbone_entry.cls, self.resolved.backbone_params)
         self.backbone.load()
         self.spec = self.backbone.spec()
         self.guard = None
@@ -152,10 +153,19 @@ class EpisodeRunner:
                       f"{video.error}", file=sys.stderr, flush=True)
         trajectory = self._save_trajectory(spec, outcome) if cfg.save_trajectories else None
         record = self.record(spec, task.name, task.instruction, outcome, trajectory)
+        report = self._backbone_report()
+        if report is not None:
+            record = dataclasses.replace(record, backbone_report=report)
         if video is not None and cfg.render != "every-step":
             # A video renders both cameras at every step (the official loop): the record says so.
             record = dataclasses.replace(record, render="every-step")
         return record
+
+    def _backbone_report(self) -> dict[str, Any] | None:
+        try:
+            return self.backbone.episode_report()
+        except Exception as exc:  # noqa: BLE001 - a report that fails must not cost the episode its record
+            return {"report_error": f"{type(exc).__name__}: {exc}"}
 
     def _video(self, spec: EpisodeSpec, policy: Layer) -> EpisodeVideo | None:
         """The frame writer when this episode is among the first `--video N` of its (condition, arm), else None.

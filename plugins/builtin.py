@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from harness.hookspecs import hookimpl
+from harness.remote import RemoteBackbone
 from plugins.baselines import RandomActions, Zero
 # Learned policies: these modules import no torch until a backbone is loaded, so `list` stays fast without extras.
 from plugins.lerobot_policy import LeRobotPolicy
@@ -19,3 +20,4 @@ def register_backbones(register) -> None:
     register(Replay)
     register(LeRobotPolicy)
     register(OpenVLAOFT)
+    register(RemoteBackbone)

@@ -87,6 +87,17 @@ def resolve_device(torch: Any, requested: str) -> str:
     return requested
 
 
+def visible_gpus(requested: str) -> int:
+    """The GPUs a torch backbone asked to run on `requested` would use here: 0 for the CPU (or no torch)."""
+    if requested == "cpu":
+        return 0
+    try:
+        import torch
+    except ImportError:
+        return 0
+    return int(torch.cuda.device_count()) if torch.cuda.is_available() else 0
+
+
 def check_device(requested: str) -> None:
     """Before anything is written: `device=cuda` on a machine whose torch sees no GPU is a usage error."""
     if requested != "cuda":

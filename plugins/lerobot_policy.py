@@ -29,7 +29,7 @@ import numpy as np
 from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
 from harness.params import param
 from harness.rng import keyed_generator
-from plugins.checkpoint import check_device, missing_modules, resolve_device
+from plugins.checkpoint import check_device, missing_modules, resolve_device, visible_gpus
 from plugins.lerobot_folder import STATE_KEY, TASK_KEY, FolderPlan, inspect_folder
 
 INSTALL_HINT = "pip install 'rcrm-harness[lerobot]'"
@@ -56,6 +56,10 @@ class LeRobotPolicy(Backbone):
     @classmethod
     def available(cls) -> str | None:
         return missing_modules(("torch", "lerobot"), "lerobot")
+
+    @classmethod
+    def gpu_count(cls, params) -> int:
+        return visible_gpus(params.device)
 
     @classmethod
     def check_params(cls, params: LeRobotParams) -> None:

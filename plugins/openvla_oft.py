@@ -30,7 +30,7 @@ import numpy as np
 
 from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
 from harness.params import param
-from plugins.checkpoint import check_device, missing_modules, resolve_device
+from plugins.checkpoint import check_device, missing_modules, resolve_device, visible_gpus
 from plugins.openvla_oft_folder import CheckpointLayout, inspect_checkpoint, unnorm_key
 
 CHUNK = 8  # NUM_ACTIONS_CHUNK for LIBERO; one forward pass per chunk, executed open loop
@@ -60,6 +60,10 @@ class OpenVLAOFT(Backbone):
     @classmethod
     def available(cls) -> str | None:
         return missing_modules(("torch", "transformers", "simplejpeg", "PIL"), "oft")
+
+    @classmethod
+    def gpu_count(cls, params) -> int:
+        return visible_gpus(params.device)
 
     @classmethod
     def check_params(cls, params: OFTParams) -> None:

@@ -10,6 +10,7 @@ from harness.config import RENDER_MODES, RunConfig, guard_name, parse_index_list
 from harness.errors import UsageError
 from harness.params import split_assignments
 from harness.registry import build_registry
+from harness.shared_model import MODEL_COPIES, plan_workers
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -34,7 +35,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", help="run directory (default: results/<run-id>)")
     p.add_argument("--resume", nargs="?", const=True, default=None, metavar="RUN_DIR",
                    help="continue a run: skip episodes whose record exists")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count; 0 = in-process)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count; with "
+                   "--model-copies per-worker and a GPU backbone, the visible GPUs; 0 = in-process)")
+    p.add_argument("--model-copies", choices=MODEL_COPIES, default="auto",
+                   help="shared: the workers share one served model per GPU; per-worker: each loads its own; "
+                   "auto (default): shared for a GPU backbone, per-worker otherwise")
     p.add_argument("--episode-timeout", type=float, default=None, help="wall-clock seconds per episode")
     p.add_argument("--retries", type=int, default=1, help="retries of an episode whose worker crashed (default 1)")
     p.add_argument("--action-bounds", choices=("fail", "clip"), default="fail",
@@ -103,7 +108,7 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
         calibration=calibration_for(args.calibration, args.backbone, backbone_opts, suite_entry.name, guard,
                                     dict(guard_opts)),
         seed=args.seed,
-        workers=(os.cpu_count() or 1) if args.workers is None else args.workers,
+        workers=0 if args.workers is None else args.workers,  # settled by plan_workers below
         episode_timeout=args.episode_timeout,
         retries=args.retries,
         action_bounds=args.action_bounds,
@@ -114,8 +119,9 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
         executor=args.executor,
         address=args.address,
         max_steps=args.max_steps,
+        model_copies=args.model_copies,
     )
-    return config, registry
+    return plan_workers(config, registry, args.workers), registry
 
 
 def calibration_for(choice: str | None, backbone: str, backbone_opts: tuple, suite: str, guard: str | None,

@@ -1,0 +1,84 @@
+"""`rcrm-harness serve`: one loaded backbone behind OpenPI's websocket protocol, for many simulators.
+
+    rcrm-harness serve --backbone lerobot --backbone-opt path=ckpt/act --port 8000
+    rcrm-harness run --suite spatial --backbone openpi --backbone-opt port=8000      # on any machine that reaches it
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+from harness.errors import UsageError
+from harness.params import parse_params, split_assignments
+from harness.registry import build_registry
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("serve", help="serve a backbone over OpenPI's websocket protocol", description=__doc__)
+    p.add_argument("--backbone", required=True, help="backbone name (see list); not a privileged one")
+    p.add_argument("--backbone-opt", action="append", metavar="KEY=VALUE", help="backbone option (repeatable)")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; 0.0.0.0 for other machines)")
+    p.add_argument("--port", type=int, default=8000, help="port (default 8000, OpenPI's; 0 = any free port)")
+    p.add_argument("--api-key", default=os.environ.get("RCRM_HARNESS_API_KEY", ""),
+                   help="refuse clients without `Authorization: Api-Key KEY` (default: $RCRM_HARNESS_API_KEY, or none)")
+    p.add_argument("--max-batch", type=int, default=None,
+                   help="queries per forward pass (default: what the backbone declares; 1 = no batching)")
+    p.add_argument("--max-wait-ms", type=float, default=5.0,
+                   help="how long a query waits for others to share its forward pass (default 5 ms)")
+    p.add_argument("--plugin", action="append", default=[], metavar="MODULE", help="load an unpackaged plugin module")
+    p.add_argument("--ready-file", help=argparse.SUPPRESS)  # the bound port is written here once serving (run's own server)
+    p.add_argument("--exit-with", type=int, help=argparse.SUPPRESS)  # stop when this process is gone
+    p.set_defaults(handler=main)
+
+
+def load_backbone(name: str, options: list[str] | None, plugins: tuple[str, ...]):
+    """The named backbone, checked and loaded; every problem the user can fix is a `UsageError`."""
+    registry = build_registry(plugins)
+    entry = registry.get("backbone", name)
+    cls = entry.cls
+    missing = cls.available()
+    if missing:
+        raise UsageError(f"backbone '{name}' cannot load here: {missing}")
+    params = parse_params(cls.Params, split_assignments(options, flag="--backbone-opt"), owner=f"backbone {name}")
+    check = getattr(cls, "check_params", None)
+    if check is not None:
+        check(params)
+    backbone = cls(params)
+    if backbone.spec().privileged:
+        raise UsageError(f"backbone '{name}' is privileged: it reads the simulator itself, which cannot be sent over a "
+                         "network; serve a backbone that reads cameras and proprio")
+    backbone.load()
+    return backbone
+
+
+def main(args: argparse.Namespace) -> int:
+    from harness.serve import run_server
+
+    if not 0 <= args.port <= 65535:
+        raise UsageError(f"--port {args.port}: must be in 0..65535")
+    if args.max_batch is not None and args.max_batch < 1:
+        raise UsageError(f"--max-batch {args.max_batch}: must be >= 1")
+    if args.max_wait_ms < 0:
+        raise UsageError(f"--max-wait-ms {args.max_wait_ms}: must be >= 0")
+    try:
+        import websockets  # noqa: F401
+    except ImportError:
+        raise UsageError("serving needs websockets and msgpack: pip install 'rcrm-harness[openpi]'") from None
+    backbone = load_backbone(args.backbone, args.backbone_opt, tuple(args.plugin))
+
+    def ready(port: int) -> None:
+        if args.ready_file:
+            tmp = Path(f"{args.ready_file}.tmp")
+            tmp.write_text(str(port))
+            os.replace(tmp, args.ready_file)
+
+    try:
+        run_server(backbone, args.host, args.port, max_wait_s=args.max_wait_ms / 1000, max_batch=args.max_batch,
+                   api_key=args.api_key, on_ready=ready, exit_with=args.exit_with)
+    except OSError as exc:
+        raise UsageError(f"cannot serve on {args.host}:{args.port}: {exc.strerror or exc}") from None
+    except KeyboardInterrupt:
+        return 0
+    return 0
