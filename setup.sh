@@ -49,4 +49,10 @@ fi
 if [ "$mode" = all ]; then extras="[all]"; else extras=""; fi
 echo "setup.sh: installing rcrm-harness$extras into $venv"
 "$venv/bin/python" -m pip install -q -e ".$extras"
+if [ "$mode" = all ]; then
+  # The tests' reference for OpenPI's wire format and image preprocessing. Its numpy < 2 pin conflicts with
+  # lerobot's stack (see the openpi extra in pyproject.toml); its code runs on numpy 2, and what it needs
+  # (msgpack, websockets, pillow) comes with the openpi extra.
+  "$venv/bin/python" -m pip install -q --no-deps "openpi-client==0.1.2"
+fi
 echo "setup.sh: ready ($("$venv/bin/rcrm-harness" --version))"

@@ -21,6 +21,7 @@ episode reconnects.
 
 from __future__ import annotations
 
+import inspect
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -70,11 +71,13 @@ def connect(params: OpenPIParams) -> tuple[Any, dict[str, Any]]:
 
     uri = server_uri(params)
     headers = {"Authorization": f"Api-Key {params.api_key}"} if params.api_key else None
+    # websockets 17 asks callers that keep a connection open outside a `with` block to say so
+    legacy = {"legacy": True} if "legacy" in inspect.signature(ws_connect).parameters else {}
     deadline = time.monotonic() + params.wait_s
     while True:
         try:
             ws = ws_connect(uri, compression=None, max_size=None, additional_headers=headers, proxy=None,
-                            open_timeout=max(10.0, params.wait_s))
+                            open_timeout=max(10.0, params.wait_s), **legacy)
             meta = unpack(ws.recv(timeout=max(10.0, params.wait_s)))
             return ws, meta if isinstance(meta, dict) else {"metadata": meta}
         except Exception as exc:  # noqa: BLE001 - refused, reset, bad handshake: retried until the deadline

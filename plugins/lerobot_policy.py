@@ -33,6 +33,11 @@ from plugins.checkpoint import check_device, missing_modules, resolve_device, vi
 from plugins.lerobot_folder import STATE_KEY, TASK_KEY, FolderPlan, inspect_folder
 
 INSTALL_HINT = "pip install 'rcrm-harness[lerobot]'"
+# Policy types whose chunk is a deterministic function of one observation (no noise drawn, no history): their
+# queries can share a forward pass. Diffusion and flow policies draw noise from torch's global generator (seeded per
+# episode, see reset), so one batch would mix the clients' draws; they are served one query at a time.
+BATCHABLE_TYPES = ("act",)
+BATCH_LIMIT = 16
 
 
 @dataclass(frozen=True)
@@ -97,6 +102,7 @@ class LeRobotPolicy(Backbone):
         self.torch = torch
         self.policy = policy
         self.n_action_steps = int(config.n_action_steps)
+        self.max_batch = BATCH_LIMIT if self._batchable(config) else 1
         param0 = next(policy.parameters(), None)
         self._facts = {
             "policy_type": config.type,
@@ -172,4 +178,41 @@ class LeRobotPolicy(Backbone):
         return np.stack(actions)
 
     def describe(self) -> dict[str, Any]:
-        return dict(self._facts)
+        return dict(self._facts) | {"max_batch": self.max_batch}
+
+    # -- several clients of one loaded policy (rcrm-harness serve) ---------------------------------------------------
+    def _batchable(self, config: Any) -> bool:
+        return (config.type in BATCHABLE_TYPES and not self.step_mode
+                and getattr(config, "temporal_ensemble_coeff", None) is None)
+
+    def session(self) -> "LeRobotPolicy":
+        """A client's own policy object over the same modules: `policy.reset()` rebinds its action queues."""
+        import copy
+
+        other = copy.copy(self)
+        other.policy = copy.copy(self.policy)
+        if hasattr(self.policy, "temporal_ensembler"):
+            other.policy.temporal_ensembler = copy.deepcopy(self.policy.temporal_ensembler)
+        return other
+
+    def act_batch(self, sessions, observations) -> list[np.ndarray]:
+        """One `predict_action_chunk` over every client's preprocessed observation: what `select_action` computes
+        when its queue is empty, for each row (equal to a lone query up to float32 rounding of the batched kernels)."""
+        if self.max_batch == 1 or len(sessions) == 1:
+            return super().act_batch(sessions, observations)
+        torch = self.torch
+        singles = [s.preprocessor(s.batch(o)) for s, o in zip(sessions, observations)]
+        batch: dict[str, Any] = {}
+        for key, first in singles[0].items():
+            values = [b[key] for b in singles]
+            if isinstance(first, torch.Tensor):
+                batch[key] = torch.cat(values, dim=0)
+            elif isinstance(first, list):
+                batch[key] = [v for value in values for v in value]
+            else:
+                batch[key] = first
+        with torch.inference_mode():
+            chunk = self.policy.predict_action_chunk(batch)[:, : self.n_action_steps]
+            steps = [self.postprocessor(chunk[:, t]).detach().to("cpu", torch.float64).numpy()
+                     for t in range(chunk.shape[1])]
+        return [np.stack([step[i] for step in steps]) for i in range(len(sessions))]
