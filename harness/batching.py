@@ -6,6 +6,10 @@ submits its resets and queries here; the model thread takes the oldest waiting q
 `max_wait_s` for others to arrive while fewer than `backbone.max_batch` are waiting, and answers them all with one
 `act_batch` call. A backbone that declares no batching (`max_batch = 1`) is called once per query, in arrival
 order, without waiting. Resets run in arrival order between batches.
+
+Batching is opt-in (`serve --max-batch auto|N`; the default is 1): a batched forward pass equals the lone ones only
+up to float rounding (for a tiny LeRobot ACT on a CPU, 3e-8), and which queries arrive together depends on timing,
+so records of a batched server are not bit-reproducible. Unbatched, a served backbone's records equal in-process ones.
 """
 
 from __future__ import annotations
@@ -48,7 +52,8 @@ class MicroBatcher:
     def __init__(self, backbone: Backbone, max_wait_s: float = 0.005, max_batch: int | None = None) -> None:
         self.backbone = backbone
         self.max_wait_s = max(0.0, max_wait_s)
-        self.limit = max(1, int(max_batch if max_batch is not None else getattr(backbone, "max_batch", 1)))
+        declared = max(1, int(getattr(backbone, "max_batch", 1)))
+        self.limit = declared if max_batch is None else max(1, min(int(max_batch), declared))
         self.batches: list[int] = []  # the size of every forward pass, for tests and benchmarks
         self._jobs: queue.Queue[_Job | None] = queue.Queue()
         self._thread = threading.Thread(target=self._loop, name="model", daemon=True)

@@ -11,7 +11,8 @@ starts: its session is reset at connection and whenever its prompt changes.
 
 Each connection has its own session (`Backbone.session()`: shared weights, own episode state, e.g. LeRobot's action
 queues); every call into the model runs on one thread through `harness.batching.MicroBatcher`, which answers
-queries that arrive together in one forward pass when the backbone declares `max_batch > 1`.
+queries that arrive together in one forward pass when the backbone declares `max_batch > 1` and `--max-batch`
+asks for it (opt-in: see `harness.batching`).
 """
 
 from __future__ import annotations

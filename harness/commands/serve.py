@@ -23,8 +23,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--port", type=int, default=8000, help="port (default 8000, OpenPI's; 0 = any free port)")
     p.add_argument("--api-key", default=os.environ.get("RCRM_HARNESS_API_KEY", ""),
                    help="refuse clients without `Authorization: Api-Key KEY` (default: $RCRM_HARNESS_API_KEY, or none)")
-    p.add_argument("--max-batch", type=int, default=None,
-                   help="queries per forward pass (default: what the backbone declares; 1 = no batching)")
+    p.add_argument("--max-batch", default="1",
+                   help="queries of different clients per forward pass: 1 (default: every query alone, so records "
+                   "do not depend on which queries arrived together), N, or auto (what the backbone declares)")
     p.add_argument("--max-wait-ms", type=float, default=5.0,
                    help="how long a query waits for others to share its forward pass (default 5 ms)")
     p.add_argument("--plugin", action="append", default=[], metavar="MODULE", help="load an unpackaged plugin module")
@@ -53,13 +54,25 @@ def load_backbone(name: str, options: list[str] | None, plugins: tuple[str, ...]
     return backbone
 
 
+def _max_batch(text: str) -> int | None:
+    """`auto` -> None (the backbone's own `max_batch`), else an integer >= 1."""
+    if text == "auto":
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise UsageError(f"--max-batch {text}: must be auto or an integer >= 1")
+    return value
+
+
 def main(args: argparse.Namespace) -> int:
     from harness.serve import run_server
 
     if not 0 <= args.port <= 65535:
         raise UsageError(f"--port {args.port}: must be in 0..65535")
-    if args.max_batch is not None and args.max_batch < 1:
-        raise UsageError(f"--max-batch {args.max_batch}: must be >= 1")
+    max_batch = _max_batch(args.max_batch)
     if args.max_wait_ms < 0:
         raise UsageError(f"--max-wait-ms {args.max_wait_ms}: must be >= 0")
     try:
@@ -75,7 +88,7 @@ def main(args: argparse.Namespace) -> int:
             os.replace(tmp, args.ready_file)
 
     try:
-        run_server(backbone, args.host, args.port, max_wait_s=args.max_wait_ms / 1000, max_batch=args.max_batch,
+        run_server(backbone, args.host, args.port, max_wait_s=args.max_wait_ms / 1000, max_batch=max_batch,
                    api_key=args.api_key, on_ready=ready, exit_with=args.exit_with)
     except OSError as exc:
         raise UsageError(f"cannot serve on {args.host}:{args.port}: {exc.strerror or exc}") from None
