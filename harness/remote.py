@@ -238,6 +238,9 @@ class RemoteBackbone(Backbone):
         from harness.wire import jsonable
 
         served = self.served
+        if served and self.params.as_served:
+            # run's own shared model: what the backbone reported when it loaded, as in-process, and where it runs
+            return dict(served.get("describe") or {}) | {"served_at": self.uri, "max_batch": served.get("max_batch")}
         return {
             "server": self.uri,
             "protocol": "openpi websocket (msgpack-numpy)",
