@@ -48,8 +48,9 @@ def _tree_rss(pid: int) -> int:
     return total
 
 
-def run(out: Path, args: list[str]) -> dict:
-    """One `rcrm-harness run`, its wall time, per-episode throughput and peak memory of its process tree."""
+def run(out: Path, args: list[str], also: tuple[int, ...] = ()) -> dict:
+    """One `rcrm-harness run`, its wall time, per-episode throughput and peak memory of its process tree (and of
+    the trees of `also`: a server started outside the run)."""
     from harness.records import read_records
 
     cmd = [sys.executable, "-m", "harness.cli", "run", "--out", str(out), "--no-progress", *args]
@@ -57,7 +58,7 @@ def run(out: Path, args: list[str]) -> dict:
     proc = subprocess.Popen(cmd, cwd=str(REPO), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     peak = 0
     while proc.poll() is None:
-        peak = max(peak, _tree_rss(proc.pid))
+        peak = max(peak, _tree_rss(proc.pid) + sum(_tree_rss(pid) for pid in also))
         time.sleep(0.2)
     wall = time.perf_counter() - started
     if proc.returncode != 0:
@@ -140,6 +141,7 @@ def main() -> None:
 
     tmp = Path(tempfile.mkdtemp(prefix="rcrm-serving-bench-"))
     folder = save_policy(tmp / "act", "act")
+    sys.stdout.reconfigure(line_buffering=True)
     load = os.getloadavg()[0]
     print(f"load average at start: {load:.2f}; cores: {os.cpu_count()}; tiny LeRobot ACT (resnet18, dim_model 32), "
           f"20-action chunks, cpu")
@@ -153,13 +155,16 @@ def main() -> None:
         proc, port = serve(folder, tmp, "--max-batch", "auto", "--max-wait-ms", "20")
         try:
             remote = base[:-4] + ["--backbone", "openpi", "--backbone-opt", f"port={port}", "--workers", "2"]
-            results["2 workers, rcrm-harness serve --max-batch auto"] = run(tmp / "batched", remote)
+            results["2 workers, rcrm-harness serve --max-batch auto"] = run(tmp / "batched", remote, (proc.pid,))
         finally:
             proc.kill()
         reference = [r.comparable() for r in results["alone (1 worker, in-process model)"]["records"]]
         for name, res in results.items():
             recs = res["records"]
             same = [r.comparable() for r in recs] == reference
+            if name.startswith("2 workers, rcrm-harness serve"):  # `--backbone openpi` names itself in records
+                same = [dict(r.comparable(), backbone="lerobot", backbone_version=None) for r in recs] == [
+                    dict(r, backbone_version=None) for r in reference]
             digests = sum(a.actions_digest == b["actions_digest"] for a, b in zip(recs, reference))
             print(f"{name}: {res['episodes_per_min']:.2f} episodes/min, run wall {res['wall_s']:.1f} s, peak RSS of "
                   f"the process tree {res['peak_rss_mib']:.0f} MiB, errors {res['errors']}, records identical to "

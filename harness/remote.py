@@ -22,6 +22,7 @@ episode reconnects.
 from __future__ import annotations
 
 import inspect
+import os
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -34,6 +35,7 @@ from harness.params import param
 from harness.serve import EPISODE_KEY, IMAGE_KEYS, META_KEY, PROMPT_KEY, ROBOT_KEY, STATE_KEY, STEP_KEY
 
 INSTALL_HINT = "pip install 'rcrm-harness[openpi]'"
+API_KEY_VARIABLE = "RCRM_HARNESS_API_KEY"  # `serve --api-key` reads the same variable
 ROBOT_ENTRIES = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "robot0_joint_pos")
 
 
@@ -41,7 +43,8 @@ ROBOT_ENTRIES = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "ro
 class OpenPIParams:
     host: str = param("127.0.0.1", help="server host, or a ws:// / wss:// URI")
     port: int = param(8000, lo=0, hi=65535, help="server port (0: none, the host URI says it)")
-    api_key: str = param("", help="sent as `Authorization: Api-Key KEY` (OpenPI's client does the same)")
+    api_key: str = param("", help="sent as `Authorization: Api-Key KEY`, as OpenPI's client does (default: "
+                         "$RCRM_HARNESS_API_KEY; options are written to the manifest, the environment is not)")
     replan_steps: int = param(5, lo=1, hi=10_000, help="actions executed per query (OpenPI's LIBERO client: 5); "
                               "an rcrm-harness server's chunk runs whole")
     resize: int = param(224, lo=0, hi=4096, help="resize_with_pad size of both cameras (OpenPI: 224; 0 = as rendered); "
@@ -70,7 +73,8 @@ def connect(params: OpenPIParams) -> tuple[Any, dict[str, Any]]:
     from harness.wire import unpack
 
     uri = server_uri(params)
-    headers = {"Authorization": f"Api-Key {params.api_key}"} if params.api_key else None
+    api_key = params.api_key or os.environ.get(API_KEY_VARIABLE, "")
+    headers = {"Authorization": f"Api-Key {api_key}"} if api_key else None
     # websockets 17 asks callers that keep a connection open outside a `with` block to say so
     legacy = {"legacy": True} if "legacy" in inspect.signature(ws_connect).parameters else {}
     deadline = time.monotonic() + params.wait_s

@@ -136,13 +136,18 @@ def test_served_records_equal_in_process_records(tmp_path):
     assert manifest["config"]["model_copies"] == "shared" and manifest["backbone"]["shared_model"]["servers"] == 1
     assert all(r.backbone_report and r.backbone_report["round_trip_ms"] for r in shared)
     assert _comparable(shared) == _comparable(alone)
-    server = rcrm_serve(tmp_path, "--backbone", "gpu-cam", *common)
+    server = rcrm_serve(tmp_path, "--backbone", "gpu-cam", "--api-key", "s3cret", *common)
     try:
-        remote = _run(tmp_path / "remote", *episode, "--backbone", "openpi", "--backbone-opt", f"port={server.port}")
+        remote = _run(tmp_path / "remote", *episode, "--backbone", "openpi", "--backbone-opt", f"port={server.port}",
+                      "--backbone-opt", "api_key=s3cret")
+        from harness.remote import OpenPIParams, ServerUnreachable, connect
+
+        with pytest.raises(ServerUnreachable, match="401"):
+            connect(OpenPIParams(port=server.port, api_key="wrong"))
         # OpenPI's own client drives the harness server over the plain protocol.
         from openpi_client.websocket_client_policy import WebsocketClientPolicy
 
-        client = WebsocketClientPolicy(host="127.0.0.1", port=server.port)
+        client = WebsocketClientPolicy(host="127.0.0.1", port=server.port, api_key="s3cret")
         assert client.get_server_metadata()["rcrm_harness"]["backbone"] == "gpu-cam"
         image = np.zeros((224, 224, 3), np.uint8)
         reply = client.infer({"observation/image": image, "observation/wrist_image": image,

@@ -79,6 +79,11 @@ def main(args: argparse.Namespace) -> int:
         import websockets  # noqa: F401
     except ImportError:
         raise UsageError("serving needs websockets and msgpack: pip install 'rcrm-harness[openpi]'") from None
+    from harness.render_threads import configure_render_threads
+
+    # Before torch is imported: the compute threads of one in-process worker, so that a served model computes
+    # what `run --workers 1` computes (a CPU's float reductions depend on the thread count).
+    configure_render_threads(1)
     backbone = load_backbone(args.backbone, args.backbone_opt, tuple(args.plugin))
 
     def ready(port: int) -> None:
