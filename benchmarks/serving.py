@@ -7,7 +7,8 @@
    (batched); episodes/min from per-episode times (workers x 60 x episodes / total episode time) and the peak
    resident memory of the whole process tree (sampled every 0.2 s);
 3. micro-batching: K = 1, 2, 4, 8 clients send one query each at the same moment to `rcrm-harness serve
-   --max-batch auto`; the time until the last answer, against K lone queries.
+   --max-batch auto`; the time until the last answer, against K lone queries sent one after another just before
+   (median of the per-repeat ratios: adjacent measurements, so a loaded machine's drift cancels).
 
     /work/main/.venv/bin/python benchmarks/serving.py --episodes 4 --max-steps 80 --repeats 3
 """
@@ -103,8 +104,13 @@ def curve(port: int, ks: list[int], repeats: int) -> list[dict]:
     clients[0].act(obs[0])  # warm-up
     rows = []
     for k in ks:
-        times, batches = [], []
+        together, ratios, batches = [], [], []
         for _ in range(repeats):
+            # K lone queries one after another, then the same K at once: adjacent, so the machine's load drifts little
+            t0 = time.perf_counter()
+            for i in range(k):
+                clients[i].act(obs[i])
+            lone = time.perf_counter() - t0
             barrier = threading.Barrier(k + 1)
 
             def ask(i: int) -> None:
@@ -118,14 +124,13 @@ def curve(port: int, ks: list[int], repeats: int) -> list[dict]:
             t0 = time.perf_counter()
             for t in threads:
                 t.join()
-            times.append(time.perf_counter() - t0)
+            together.append(time.perf_counter() - t0)
+            ratios.append(together[-1] / lone)
             batches.append(max(c._report["server_timing"][-1]["batch_size"] for c in clients[:k]))
-        rows.append({"k": k, "seconds": statistics.median(times), "max_batch_seen": max(batches)})
+        rows.append({"k": k, "seconds": statistics.median(together), "vs_k_single": statistics.median(ratios),
+                     "max_batch_seen": max(batches)})
     for c in clients:
         c.close()
-    single = rows[0]["seconds"]
-    for row in rows:
-        row["vs_k_single"] = row["seconds"] / (row["k"] * single)
     return rows
 
 
@@ -173,8 +178,8 @@ def main() -> None:
         proc, port = serve(folder, tmp, "--max-batch", "auto", "--max-wait-ms", "50")
         try:
             for row in curve(port, [1, 2, 4, 8], args.repeats):
-                print(f"K={row['k']}: {row['seconds']:.2f} s for K concurrent queries (median of {args.repeats}), "
-                      f"{row['vs_k_single']:.2f} of K lone queries, largest batch {row['max_batch_seen']}")
+                print(f"K={row['k']}: {row['seconds']:.2f} s for K concurrent queries, {row['vs_k_single']:.2f} of K "
+                      f"lone queries timed just before (medians of {args.repeats}), largest batch {row['max_batch_seen']}")
         finally:
             proc.kill()
     print(f"load average at end: {os.getloadavg()[0]:.2f}")
