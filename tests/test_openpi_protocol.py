@@ -204,3 +204,11 @@ def test_workers_default_to_what_fits_and_more_copies_than_fit_is_one_line(tmp_p
     assert not (tmp_path / "run").exists()
     privileged = run_cli("run", *SHORT[:-3], "--model-copies", "shared", "--workers", "2", "--out", str(tmp_path / "p"))
     assert privileged.returncode == 2 and "privileged" in privileged.stderr and not (tmp_path / "p").exists()
+
+
+def test_serve_refuses_what_cannot_be_served_in_one_line():
+    privileged = run_cli("serve", "--backbone", "scripted", "--port", "0")
+    assert privileged.returncode == 2 and len(privileged.stderr.strip().splitlines()) == 1
+    assert "privileged" in privileged.stderr
+    bad = run_cli("serve", "--backbone", "zero", "--max-batch", "0", "--port", "0")
+    assert bad.returncode == 2 and "--max-batch 0: must be auto or an integer >= 1" in bad.stderr
