@@ -90,6 +90,10 @@ class RunConfig:
     # `inits` index the suite's official init states, or fresh placements of this seed (harness.init_source).
     init_source: str = "official"
     init_seed: int | None = None
+    # auto: one served model shared by the workers for a GPU backbone, a copy per worker otherwise (harness.shared_model)
+    model_copies: str = "auto"
+    # Set by the run for its workers, never by the user: the 127.0.0.1 addresses of the shared model's servers.
+    served_at: tuple[str, ...] = ()
 
     @property
     def arms(self) -> tuple[str, ...]:

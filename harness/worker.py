@@ -24,6 +24,7 @@ from harness.guard.base import GuardLayer
 from harness.init_source import OFFICIAL, FreshPlacement, init_key, init_token, placement
 from harness.policy import BackboneLayer, Layer
 from harness.records import EpisodeRecord
+from harness.shared_model import make_backbone
 from harness.registry import build_registry
 from harness.stress_layers import build_stack
 from harness.demos.recorder import DEMO_CAMERAS, DemoRecorder, demo_path
@@ -62,7 +63,7 @@ class EpisodeRunner:
         self.registry = build_registry(config.plugins)
         self.resolved: Resolved = resolve(config, self.registry)
         self.suite = self.resolved.suite_entry.cls()
-        self.backbone = self.resolved.backbone_entry.cls(self.resolved.backbone_params)
+        self.backbone = make_backbone(config, self.resolved.backbone_entry.cls, self.resolved.backbone_params)
         self.backbone.load()
         self.spec = self.backbone.spec()
         self.backbone_facts = type(self.backbone).suite_facts(self.resolved.backbone_params, self.suite.name)
@@ -164,6 +165,9 @@ class EpisodeRunner:
                       meta={"task": spec.task_id, "init": spec.init_index, "stress": spec.stress_id, "arm": spec.arm})
         trajectory = self._save_trajectory(spec, outcome) if cfg.save_trajectories else None
         record = self.record(spec, task.name, task.instruction, outcome, trajectory)
+        report = self._backbone_report()
+        if report is not None:
+            record = dataclasses.replace(record, backbone_report=report)
         if (video is not None or demo is not None) and cfg.render != "every-step":
             # A video renders both cameras at every step (the official loop): the record says so.
             record = dataclasses.replace(record, render="every-step")
@@ -180,6 +184,11 @@ class EpisodeRunner:
         if cfg.init_source == OFFICIAL:
             return self.suite.init_states(spec.task_id)[spec.init_index]
         return placement(self.suite.name, spec.task_id, spec.init_index, cfg.init_seed or 0)
+    def _backbone_report(self) -> dict[str, Any] | None:
+        try:
+            return self.backbone.episode_report()
+        except Exception as exc:  # noqa: BLE001 - a report that fails must not cost the episode its record
+            return {"report_error": f"{type(exc).__name__}: {exc}"}
 
     def _video(self, spec: EpisodeSpec, policy: Layer) -> EpisodeVideo | None:
         """The frame writer when this episode is among the first `--video N` of its (condition, arm), else None.
