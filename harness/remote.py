@@ -91,6 +91,14 @@ def connect(params: OpenPIParams) -> tuple[Any, dict[str, Any]]:
             time.sleep(min(0.5, max(0.0, deadline - time.monotonic())))
 
 
+def resamples(metadata: dict[str, Any]) -> bool:
+    """Whether a re-query of this server is a fresh sample (what a guard's re-query costs, `harness.policy`): the
+    harness server says whether its backbone samples; a plain OpenPI server's pi0 / pi0.5 draw flow-matching noise
+    at every call."""
+    served = metadata.get(META_KEY)
+    return bool(served.get("stochastic", False)) if isinstance(served, dict) else True
+
+
 class RemoteBackbone(Backbone):
     name = "openpi"
     version = "1.0"
@@ -131,6 +139,7 @@ class RemoteBackbone(Backbone):
     def load(self) -> None:
         self._ws, self.metadata = connect(self.params)
         served = self.served
+        self.stochastic = resamples(self.metadata)
         if served and self.params.as_served:
             # run's own shared model: records name the backbone the user asked for, as an in-process run does
             self.name = served["backbone"]

@@ -53,6 +53,8 @@ def metadata(backbone: Backbone, batcher: MicroBatcher) -> dict[str, Any]:
             "backbone_version": backbone.version,
             "spec": {"chunk_size": spec.chunk_size, "cameras": list(spec.cameras), "privileged": spec.privileged,
                      "proprio": spec.proprio},
+            # a re-query of a sampling backbone is a fresh sample: the client must call, not answer from its cache
+            "stochastic": bool(getattr(backbone, "stochastic", False)),
             "max_batch": batcher.limit,
             "max_wait_ms": round(batcher.max_wait_s * 1000, 3),
             "describe": jsonable(backbone.describe()),

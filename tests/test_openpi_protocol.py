@@ -149,6 +149,12 @@ def test_served_records_equal_in_process_records(tmp_path):
 
         client = WebsocketClientPolicy(host="127.0.0.1", port=server.port, api_key="s3cret")
         assert client.get_server_metadata()["rcrm_harness"]["backbone"] == "gpu-cam"
+        # a deterministic served backbone: the client answers a re-query from its cache; a plain server resamples
+        from harness.remote import resamples
+
+        assert client.get_server_metadata()["rcrm_harness"]["stochastic"] is False
+        assert not resamples(client.get_server_metadata()) and resamples({"policy": "pi0"})
+        assert resamples({"rcrm_harness": {"stochastic": True}})
         image = np.zeros((224, 224, 3), np.uint8)
         reply = client.infer({"observation/image": image, "observation/wrist_image": image,
                               "observation/state": np.zeros(8), "prompt": "pick up the black bowl"})
