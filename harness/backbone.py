@@ -12,6 +12,10 @@ time its action queue is empty, `act(observation)`, which returns a chunk of k x
         def spec(self) -> BackboneSpec:
             return BackboneSpec(chunk_size=1, cameras=(), privileged=False)
 
+        @classmethod
+        def reads(cls, params) -> frozenset[str]:
+            return frozenset()  # it reads nothing, so no observation or instruction stressor reaches it
+
         def act(self, obs: Observation) -> np.ndarray:
             return np.array([[0, 0, 0, 0, 0, 0, -1.0]])
 
@@ -133,6 +137,14 @@ class Backbone(abc.ABC):
     def describe(self) -> dict[str, Any]:
         """Facts for the manifest and records: checkpoint path and digest, device, dtype, library versions."""
         return {}
+
+    @classmethod
+    def reads(cls, params: Any) -> frozenset[str] | None:
+        """The inputs this backbone reads with these parameters, known before it loads (`harness.reach.INPUTS`:
+        `camera:<name>`, `proprio`, `instruction`, `sim` for privileged state). `run` says before episode one when
+        a stressor changes nothing it reads, and `list` shows it. None (the default): undeclared, so reachability
+        is "unknown" rather than guessed."""
+        return None
 
 
 @dataclass

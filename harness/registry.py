@@ -35,6 +35,7 @@ from harness.backbone import Backbone
 from harness.errors import UsageError, unknown_choice
 from harness.guard.base import Guard
 from harness.params import parse_params, validate_defaults
+from harness.reach import check_inputs
 from harness.suite import Suite
 from stress.base import CHANNEL_BASES, SEVERITIES, Stressor
 
@@ -177,6 +178,7 @@ def check_extension(kind: str, cls: Any) -> None:
                 raise TypeError(f"severity table: {exc}") from None
         if getattr(cls, "default_severity", None) not in SEVERITIES:
             raise TypeError(f"stressor '{name}' default_severity must be in 0..5")
+        check_inputs(getattr(cls, "touches", None), f"stressor '{name}' touches")
     if kind == "suite":
         steps = getattr(cls, "max_steps", None)
         if not isinstance(steps, int) or steps < 1:

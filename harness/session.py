@@ -18,6 +18,7 @@ from harness.errors import UsageError
 from harness.gl import ensure_gl
 from harness.manifest import build_manifest, protocol_differences
 from harness.progress import Progress
+from harness.reach import DOES_NOT_REACH, condition_reach, warning_lines
 from harness.records import EpisodeRecord, RecordError, read_records, write_json_atomic
 from harness.registry import Registry
 from harness.runner import RunAborted, finalize_records, final_records, make_executor, pending, plan
@@ -116,6 +117,8 @@ def execute(
     run_id = run_dir.name
     manifest = build_manifest(argv, run_id, config, resolved, registry)
     manifest["config"]["conditions_full"] = [list(c.stressors) for c in config.conditions]
+    reach = condition_reach(resolved)
+    manifest["reach"] = reach
     ensure_gl()
     existing = prepare_run_dir(run_dir, resume, manifest)
     if resume and existing:
@@ -133,6 +136,8 @@ def execute(
         f"-> {run_dir}",
         file=sys.stderr,
     )
+    for line in warning_lines(reach):
+        print(line, file=sys.stderr)
     if config.guard == "rcrm":
         print(f"rcrm-harness: RCRM-Guard calibration: {calibration_label(config.calibration)}", file=sys.stderr)
     from harness.records import RecordWriter
@@ -178,9 +183,11 @@ def print_summary(summary: dict[str, Any], run_dir: Path) -> None:
         parts = []
         for arm, c in entry["arms"].items():
             parts.append(f"{arm} {c['successes']}/{c['episodes']}" + (f" ({c['errors']} errors)" if c["errors"] else ""))
-        line = f"stress {stress_id}: " + ", ".join(parts)
+        reach = entry.get("reach", {}).get("status")
+        marked = f" ({reach} this backbone)" if reach == DOES_NOT_REACH else ""
+        line = f"stress {stress_id}{marked}: " + ", ".join(parts)
         if "paired" in entry and entry["paired"]["difference"] is not None:
-            line += f", paired difference {entry['paired']['difference']:+.3f}"
+            line += f", paired difference (guarded - unguarded) {100 * entry['paired']['difference']:+.1f} pp"
         print(line, file=sys.stderr)
     print(f"records: {run_dir / 'records.jsonl'}", file=sys.stderr)
 

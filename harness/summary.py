@@ -6,6 +6,8 @@ A script reads the statistics from here without recomputing them:
     conditions[stress_id]["paired"]          pairs, both_succeed, guarded_only, unguarded_only, neither, difference,
                                              per_task, mcnemar (with p_holm), bootstrap, non_inferiority, error
     conditions[stress_id]["stress"]          label and severity (parsed from the stress id)
+    conditions[stress_id]["reach"]           status ("reaches", "does not reach", "unknown") and per stressor, from
+                                             the records (absent for a condition without stressors)
     sweeps[label]                            [{severity, stress_id}, ...] when a run swept severities
     stats                                    confidence, resamples, margin, bootstrap seed, Holm family
 
@@ -19,6 +21,7 @@ import re
 from collections import defaultdict
 from typing import Any
 
+from harness.reach import reach_from_records
 from harness.records import EpisodeRecord
 from harness.rng import keyed_generator
 from harness.stats import (
@@ -61,6 +64,9 @@ def summarize(
         arms = {arm: arm_summary([r for r in recs if r.arm == arm], confidence)
                 for arm in sorted({r.arm for r in recs})}
         entry: dict[str, Any] = {"arms": arms, "stress": parse_stress_id(stress_id)}
+        reach = reach_from_records(r.stress for r in recs)
+        if reach is not None:  # "does not reach": the condition ran clean episodes under a stress label
+            entry["reach"] = reach
         if {"unguarded", "guarded"} <= set(arms):
             rng = keyed_generator(BOOTSTRAP_KEY, seed, stress_id)
             entry["paired"] = paired_summary(recs, rng, n_resamples=n_resamples, confidence=confidence, margin=margin)

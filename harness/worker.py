@@ -22,6 +22,7 @@ from harness.env import TaskEnv
 from harness.episode import WAIT_STEPS, EpisodeOutcome, actions_digest, run_episode
 from harness.guard.base import GuardLayer
 from harness.policy import BackboneLayer, Layer
+from harness.reach import UNKNOWN, condition_reach
 from harness.records import EpisodeRecord
 from harness.registry import build_registry
 from harness.stress_layers import build_stack
@@ -70,6 +71,7 @@ class EpisodeRunner:
         self.envs: dict[int, TaskEnv] = {}
         self.env_constructions = 0
         self.conditions = {c.stress_id: c for c in config.conditions}
+        self.reach = condition_reach(self.resolved)
         self.max_steps = config.max_steps if config.max_steps is not None else self.suite.max_steps
 
     # -- envs ------------------------------------------------------------------------------------------------------
@@ -177,6 +179,8 @@ class EpisodeRunner:
         self, spec: EpisodeSpec, task_name: str, instruction: str, outcome: EpisodeOutcome, trajectory: str | None
     ) -> EpisodeRecord:
         guarded = spec.arm == "guarded" and self.guard is not None
+        for entry in outcome.stress:  # whether each stressor could change what this backbone reads
+            entry["reach"] = self.reach.get(spec.stress_id, {}).get("stressors", {}).get(entry.get("name"), UNKNOWN)
         return build_record(
             config=self.config,
             run_id=self.run_id,

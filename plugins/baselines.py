@@ -19,6 +19,10 @@ class Zero(Backbone):
     def spec(self) -> BackboneSpec:
         return BackboneSpec(chunk_size=1, cameras=(), privileged=False, proprio=False)
 
+    @classmethod
+    def reads(cls, params) -> frozenset[str]:
+        return frozenset()  # no camera, proprio, instruction or simulator state
+
     def act(self, obs: Observation) -> np.ndarray:
         return DUMMY_ACTION[None, :].copy()
 
@@ -37,6 +41,10 @@ class RandomActions(Backbone):
 
     def spec(self) -> BackboneSpec:
         return BackboneSpec(chunk_size=self.params.chunk_size, cameras=(), privileged=False, proprio=False)
+
+    @classmethod
+    def reads(cls, params) -> frozenset[str]:
+        return frozenset()  # no camera, proprio, instruction or simulator state
 
     def reset(self, instruction: str, context: EpisodeContext) -> None:
         self._context = context

@@ -26,6 +26,10 @@ TASK_KEY = "task"
 ACTION_KEY = "action"
 PROPRIO_DIM = 8
 ACTION_DIM = 7
+FRAME_SHAPE = (3, 256, 256)  # what the env renders (channels first, as the policy's features are written)
+RESIZE_MODES = ("off", "bilinear", "area", "nearest")
+# A preprocessor step that turns the task text into tokens: the policy reads the instruction.
+TOKENIZER_STEPS = ("tokenizer_processor",)
 REQUIRED_FILES = ("config.json", "model.safetensors", "policy_preprocessor.json", "policy_postprocessor.json")
 
 
@@ -41,6 +45,9 @@ class FolderPlan:
     n_action_steps: int = 1
     max_action_steps: int | None = None
     temporal_ensemble: bool = False
+    image_shapes: dict[str, tuple[int, ...]] = field(default_factory=dict)  # policy image key -> (C, H, W)
+    reads_instruction: bool = False
+    resize: str = "off"  # how frames reach a policy trained on another image size ("off": they must match)
 
 
 def parse_rename(items: tuple[str, ...]) -> dict[str, str]:
@@ -62,7 +69,7 @@ def parse_rename(items: tuple[str, ...]) -> dict[str, str]:
     return out
 
 
-def inspect_folder(path: str, rename_items: tuple[str, ...], n_action_steps: int = 0) -> FolderPlan:
+def inspect_folder(path: str, rename_items: tuple[str, ...], n_action_steps: int = 0, resize: str = "off") -> FolderPlan:
     """Check a folder the way loading would fail, without loading it; raise `UsageError` naming the fix."""
     if not path:
         raise UsageError("backbone lerobot needs --backbone-opt path=DIR (a folder written by save_pretrained)")
@@ -76,8 +83,8 @@ def inspect_folder(path: str, rename_items: tuple[str, ...], n_action_steps: int
             "(save the policy and both processors with save_pretrained into one folder)"
         )
     config = read_json_object(folder / "config.json", f"lerobot path={path}")
-    for name in ("policy_preprocessor.json", "policy_postprocessor.json"):
-        read_json_object(folder / name, f"lerobot path={path}")
+    preprocessor = read_json_object(folder / "policy_preprocessor.json", f"lerobot path={path}")
+    read_json_object(folder / "policy_postprocessor.json", f"lerobot path={path}")
     _check_safetensors(folder / "model.safetensors", path)
     policy_type = config.get("type")
     if not isinstance(policy_type, str) or not policy_type:
@@ -93,6 +100,7 @@ def inspect_folder(path: str, rename_items: tuple[str, ...], n_action_steps: int
     feeds = {rename.get(src, src): cam for src, cam in IMAGE_KEYS.items()}
     state_key = rename.get(STATE_KEY, STATE_KEY)
     cameras: dict[str, str] = {}
+    image_shapes: dict[str, tuple[int, ...]] = {}
     uses_state = False
     for key, (ftype, shape) in inputs.items():
         if ftype == "VISUAL":
@@ -101,7 +109,9 @@ def inspect_folder(path: str, rename_items: tuple[str, ...], n_action_steps: int
                     f"lerobot path={path}: the policy reads image {key}, which LIBERO does not provide; map a "
                     f"camera to it, e.g. rename=observation.images.image:{key} (agentview; image2 is the wrist)"
                 )
+            _check_image_shape(key, tuple(shape), resize, path)
             cameras[key] = feeds[key]
+            image_shapes[key] = tuple(shape)
         elif key == state_key:
             if tuple(shape) != (PROPRIO_DIM,):
                 raise UsageError(
@@ -125,7 +135,29 @@ def inspect_folder(path: str, rename_items: tuple[str, ...], n_action_steps: int
         n_action_steps=steps,
         max_action_steps=limit,
         temporal_ensemble=config.get("temporal_ensemble_coeff") is not None,
+        image_shapes=image_shapes,
+        reads_instruction=_tokenizes(preprocessor),
+        resize=resize,
     )
+
+
+def _check_image_shape(key: str, shape: tuple[int, ...], resize: str, path: str) -> None:
+    """Frames are 3x256x256; a policy trained on other frames is refused unless a resize is asked for (and recorded)."""
+    if len(shape) != 3 or shape[0] != FRAME_SHAPE[0]:
+        raise UsageError(f"lerobot path={path}: the policy expects image {key} of shape {shape}; LIBERO renders "
+                         f"RGB frames {'x'.join(map(str, FRAME_SHAPE))}")
+    if shape != FRAME_SHAPE and resize == "off":
+        raise UsageError(
+            f"lerobot path={path}: the policy was trained on {key} frames of {'x'.join(map(str, shape))}, LIBERO "
+            f"renders {'x'.join(map(str, FRAME_SHAPE))}; add --backbone-opt resize=bilinear (or area, nearest) to "
+            "resize each frame as it was at training (recorded in the manifest)"
+        )
+
+
+def _tokenizes(preprocessor: dict[str, Any]) -> bool:
+    steps = preprocessor.get("steps")
+    return isinstance(steps, list) and any(isinstance(s, dict) and s.get("registry_name") in TOKENIZER_STEPS
+                                           for s in steps)
 
 
 def _max_action_steps(config: dict[str, Any], n_obs: int) -> int | None:

@@ -28,9 +28,10 @@ import numpy as np
 
 from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
 from harness.params import param
+from harness.reach import camera_inputs
 from harness.rng import keyed_generator
 from plugins.checkpoint import check_device, missing_modules, resolve_device
-from plugins.lerobot_folder import STATE_KEY, TASK_KEY, FolderPlan, inspect_folder
+from plugins.lerobot_folder import FRAME_SHAPE, RESIZE_MODES, STATE_KEY, TASK_KEY, FolderPlan, inspect_folder
 
 INSTALL_HINT = "pip install 'rcrm-harness[lerobot]'"
 
@@ -44,6 +45,9 @@ class LeRobotParams:
         (), help="SOURCE:TARGET key renames, e.g. observation.images.image:observation.images.front (lerobot-eval --rename_map)"
     )
     query: str = param("auto", choices=("auto", "step"), help="auto: whole chunks where that is exact; step: one action per step")
+    resize: str = param("off", choices=RESIZE_MODES,
+                        help="frames for a policy trained on another image size: off (refuse a mismatch), or resize "
+                             "each 256x256 frame to the policy's size (bilinear antialiased, area, nearest; recorded)")
 
 
 class LeRobotPolicy(Backbone):
@@ -59,12 +63,18 @@ class LeRobotPolicy(Backbone):
 
     @classmethod
     def check_params(cls, params: LeRobotParams) -> None:
-        inspect_folder(params.path, params.rename, params.n_action_steps)
+        inspect_folder(params.path, params.rename, params.n_action_steps, params.resize)
         check_device(params.device)
+
+    @classmethod
+    def reads(cls, params: LeRobotParams) -> frozenset[str]:
+        plan = inspect_folder(params.path, params.rename, params.n_action_steps, params.resize)
+        return (camera_inputs(plan.cameras.values()) | ({"proprio"} if plan.uses_state else set())
+                | ({"instruction"} if plan.reads_instruction else set()))
 
     def __init__(self, params: LeRobotParams) -> None:
         super().__init__(params)
-        self.plan: FolderPlan = inspect_folder(params.path, params.rename, params.n_action_steps)
+        self.plan: FolderPlan = inspect_folder(params.path, params.rename, params.n_action_steps, params.resize)
         self.step_mode = params.query == "step" or self.plan.n_obs_steps > 1 or self.plan.temporal_ensemble
         self._facts: dict[str, Any] = {}
 
@@ -107,6 +117,7 @@ class LeRobotPolicy(Backbone):
             "inputs": {key: camera for key, camera in self.plan.cameras.items()}
             | ({self._key(STATE_KEY): "proprio (8-D)"} if self.plan.uses_state else {}),
             "rename": self.plan.rename,
+            "image_adaptation": self._adaptation(),
             "processor_overrides": overrides,
             "versions": versions("lerobot", "torch", "torchvision", "transformers", "diffusers", "numpy"),
             "load_s": round(time.perf_counter() - started, 2),
@@ -128,6 +139,12 @@ class LeRobotPolicy(Backbone):
         if "rename_observations_processor" in names:
             overrides["rename_observations_processor"] = {"rename_map": {}}
         return overrides
+
+    def _adaptation(self) -> dict[str, str] | None:
+        """Which frames are resized to what, and how (None: every frame is fed as rendered)."""
+        resized = {key: f"{'x'.join(map(str, FRAME_SHAPE))} -> {'x'.join(map(str, shape))} ({self.params.resize})"
+                   for key, shape in self.plan.image_shapes.items() if shape != FRAME_SHAPE}
+        return resized or None
 
     def _key(self, key: str) -> str:
         return self.plan.rename.get(key, key)
@@ -151,11 +168,22 @@ class LeRobotPolicy(Backbone):
         out: dict[str, Any] = {}
         for key, camera in self.plan.cameras.items():
             image = torch.from_numpy(np.ascontiguousarray(obs.images[camera]))
-            out[key] = image.permute(2, 0, 1).unsqueeze(0).contiguous().type(torch.float32) / 255
+            out[key] = self._resized(key, image.permute(2, 0, 1).unsqueeze(0).contiguous().type(torch.float32) / 255)
         if self.plan.uses_state:
             out[self._key(STATE_KEY)] = torch.from_numpy(np.asarray(obs.proprio, dtype=np.float32)).unsqueeze(0)
         out[TASK_KEY] = [self.instruction]
         return out
+
+    def _resized(self, key: str, image: Any) -> Any:
+        shape = self.plan.image_shapes.get(key, FRAME_SHAPE)
+        if tuple(image.shape[1:]) == shape:
+            return image
+        # Only reached with an explicit resize option: inspect_folder refuses a mismatch otherwise.
+        from torch.nn.functional import interpolate
+
+        mode = self.params.resize
+        extra = {"antialias": True, "align_corners": False} if mode == "bilinear" else {}
+        return interpolate(image, size=shape[1:], mode=mode, **extra)
 
     def act(self, obs: Observation) -> np.ndarray:
         batch = self.preprocessor(self.batch(obs))

@@ -30,6 +30,7 @@ import numpy as np
 
 from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
 from harness.params import param
+from harness.reach import camera_inputs
 from plugins.checkpoint import check_device, missing_modules, resolve_device
 from plugins.openvla_oft_folder import CheckpointLayout, inspect_checkpoint, unnorm_key
 
@@ -126,6 +127,10 @@ class OpenVLAOFT(Backbone):
 
     def spec(self) -> BackboneSpec:
         return BackboneSpec(chunk_size=CHUNK, cameras=CAMERAS[: self.params.num_images], privileged=False, proprio=True)
+
+    @classmethod
+    def reads(cls, params: OFTParams) -> frozenset[str]:
+        return camera_inputs(CAMERAS[: params.num_images]) | {"proprio", "instruction"}
 
     def reset(self, instruction: str, context: EpisodeContext) -> None:
         self.instruction = instruction

@@ -41,6 +41,10 @@ class Replay(Backbone):
     def spec(self) -> BackboneSpec:
         return BackboneSpec(chunk_size=self.params.chunk_size, cameras=(), privileged=False, proprio=False)
 
+    @classmethod
+    def reads(cls, params: ReplayParams) -> frozenset[str]:
+        return frozenset()  # open loop: the saved actions, whatever it observes
+
     def reset(self, instruction: str, context: EpisodeContext) -> None:
         self.cursor = 0
 

@@ -35,6 +35,11 @@ Example, a complete third-party stressor:
                 self.note("flipped", self.query.step + int(i))
             return out
 
+What a stressor changes, in the inputs of `harness.reach` (`camera`, `camera:<name>`, `proprio`, `instruction`,
+`sim` for the world, `action`), is declared by the class attribute `touches` or, when it depends on the parameters,
+by overriding the class method `changes(params)`. The instruction and action bases declare their channel; an
+observation or sim stressor that declares nothing is "unknown" to `run` and `list`, never "does not reach".
+
 Severity 0 must leave the channel untouched (the registry checks the table has levels 0..5, and tests check that
 severity 0 gives the same records as no stress at all).
 """
@@ -76,6 +81,13 @@ class Stressor(abc.ABC):
     # severity -> parameter values; 0 must be the identity. Documented in `rcrm-harness list`.
     severities: ClassVar[dict[int, dict[str, Any]]] = {}
     default_severity: ClassVar[int] = 3
+    # What it changes (`harness.reach.INPUTS`); None = undeclared. Override `changes` when it depends on params.
+    touches: ClassVar[frozenset[str] | None] = None
+
+    @classmethod
+    def changes(cls, params: Any) -> frozenset[str] | None:
+        """The inputs this stressor changes with these parameters (default: `touches`)."""
+        return cls.touches
 
     def __init__(self, params: Any, severity: int | None = None, run_seed: int = 0) -> None:
         self.params = params
@@ -135,6 +147,7 @@ class Stressor(abc.ABC):
 
 class InstructionStressor(Stressor):
     channel = "instruction"
+    touches = frozenset({"instruction"})
 
     @abc.abstractmethod
     def instruction(self, text: str, rng: np.random.Generator) -> str:
@@ -154,6 +167,7 @@ class ObservationStressor(Stressor):
 
 class ActionStressor(Stressor):
     channel = "action"
+    touches = frozenset({"action"})
 
     @abc.abstractmethod
     def action(self, chunk: np.ndarray, rng: np.random.Generator) -> np.ndarray:

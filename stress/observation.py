@@ -166,6 +166,7 @@ class ProprioNoise(ObservationStressor):
 
     name = "proprio-noise"
     version = "1.0"
+    touches = frozenset({"proprio"})  # robot-state readings and the proprio vector; privileged state is untouched
     summary = "Gaussian noise on end-effector pose, gripper and joint readings"
     Params = ProprioNoiseParams
     severities = severity_table(

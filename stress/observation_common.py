@@ -6,6 +6,7 @@ import numpy as np
 
 from harness.backbone import CAMERAS, Observation
 from harness.params import param
+from harness.reach import camera_inputs
 from stress.base import ObservationStressor
 
 CAMERA_CHOICES = (*CAMERAS, "both")
@@ -28,6 +29,10 @@ class ImageStressor(ObservationStressor):
     cameras and the original arrays for the others. Each camera gets its own keyed stream, so its noise does not
     depend on whether the other camera is read too.
     """
+
+    @classmethod
+    def changes(cls, params) -> frozenset[str]:
+        return camera_inputs(CAMERAS if params.camera == "both" else (params.camera,))
 
     def targets(self) -> tuple[str, ...]:
         cam = self.params.camera

@@ -24,6 +24,8 @@ FREE_JOINT = 0  # mujoco.mjtJoint.mjJNT_FREE
 class _CheckedLayout(RecordingSimStressor):
     """Draw a qpos change, check it, redraw on failure; subclasses say what moves and how."""
 
+    touches = frozenset({"sim"})  # the robot or the objects start elsewhere: the world itself changes
+
     def moved_roots(self, sim) -> set[int]:
         raise NotImplementedError
 

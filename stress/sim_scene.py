@@ -13,6 +13,7 @@ import numpy as np
 
 from harness.backbone import CAMERAS
 from harness.params import param
+from harness.reach import camera_inputs
 from stress.base import severity_table
 from stress.sim_common import RecordingSimStressor, axis_angle_quat, object_id, quat_mul, rotate, unit_vector
 
@@ -39,6 +40,11 @@ class CameraShift(RecordingSimStressor):
     version = "1.0"
     summary = "camera pose shift (translation and rotation) at reset"
     Params = CameraShiftParams
+
+    @classmethod
+    def changes(cls, params) -> frozenset[str]:
+        # Only what the moved camera(s) see changes; the world does not.
+        return camera_inputs(CAMERAS if params.camera == "both" else (params.camera,))
     severities = severity_table(shift=(0.0, 0.01, 0.02, 0.04, 0.07, 0.1), rotate=(0.0, 1.0, 2.0, 4.0, 7.0, 10.0))
 
     def apply(self, sim, rng):
@@ -79,6 +85,7 @@ class LightChange(RecordingSimStressor):
     version = "1.0"
     summary = "light intensity and direction change at reset"
     Params = LightParams
+    touches = frozenset({"camera"})  # lights change every camera's image, not the physics
     severities = severity_table(intensity=(1.0, 0.85, 0.7, 0.55, 0.4, 0.25), tilt=(0.0, 5.0, 10.0, 20.0, 30.0, 45.0))
 
     def apply(self, sim, rng):

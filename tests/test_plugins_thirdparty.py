@@ -107,7 +107,8 @@ def test_list_shows_the_package_with_its_distribution_and_the_broken_ones_in_one
     rows = res.stdout.splitlines()
     gust = next(r for r in rows if r.strip().startswith("gust "))
     assert gust.split()[:4] == ["gust", "0.3.1", "rcrm-gust", "0.3.1"]
-    assert "p (float, default 0.1, in [0, 1])" in res.stdout
+    assert "p (float, neutral 0.0, severity 3 (default) 0.2, in [0, 1])" in res.stdout  # what a run uses
+    assert "strength (float, default 0.3, in [0, 1])" in res.stdout  # not in the severity table
     assert "plugin 'gust' (rcrm-gust 0.3.1): stressor gust" in res.stdout
     bad_import = [r for r in rows if "plugin 'broken_import'" in r]
     bad_class = [r for r in rows if "plugin 'broken_class'" in r]

@@ -120,6 +120,31 @@ def test_severity_three_reaches_the_backbone_and_is_recorded(runs):
     assert any(p["name"] == "builtin_stressors" and len(p["provides"]) == len(BUILTIN_STRESSORS) for p in manifest["plugins"])
 
 
+def test_list_params_shows_the_values_a_run_records(runs):
+    """`list --params` prints, beside each parameter's neutral value, the value a run at the default severity uses:
+    exactly the resolved parameters the record carries."""
+    listed = run_cli("list", "--params")
+    assert listed.returncode == 0, listed.stderr
+    rows = listed.stdout.splitlines()
+    sev3, _ = _records(runs / "all")
+    checked = 0
+    for entry in sev3["stress"]:
+        cls = next(c for c in BUILTIN_STRESSORS if c.name == entry["name"])
+        if cls.default_severity != 3:
+            continue
+        start = next(i for i, row in enumerate(rows) if row.split()[:1] == [cls.name])
+        block = [row.strip() for row in rows[start + 1:] if row.startswith("      ")][: len(entry["params"])]
+        for name, value in entry["params"].items():
+            shown = repr(tuple(value) if isinstance(value, list) else value)
+            line = next(row for row in block if row.startswith(f"{name} ("))
+            if name in cls.severities[3]:
+                assert f"neutral {cls.severities[0][name]!r}, severity 3 (default) {shown}," in line, line
+            else:
+                assert f", default {shown}," in line, line
+            checked += 1
+    assert checked > 30
+
+
 @pytest.mark.parametrize(
     "args, message",
     [

@@ -44,6 +44,10 @@ class Scripted(Backbone):
     def spec(self) -> BackboneSpec:
         return BackboneSpec(chunk_size=self.params.chunk_size, cameras=(), privileged=True, proprio=False)
 
+    @classmethod
+    def reads(cls, params: Any) -> frozenset[str]:
+        return frozenset({"sim"})  # object poses, the robot's state and the BDDL goal, from the simulator only
+
     def reset(self, instruction: str, context: EpisodeContext | None = None) -> None:
         self._skills = {}
         self.last_status = None

@@ -1,0 +1,58 @@
+"""A third-party backbone and stressors for the reachability tests (`--plugin tests.reach_plugins`): one backbone that
+reads only the wrist camera, one that declares nothing, and an observation stressor that declares nothing."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from harness.backbone import DUMMY_ACTION, Backbone, BackboneSpec, Observation
+from harness.hookspecs import hookimpl
+from stress.base import ObservationStressor, severity_table
+
+
+class WristOnly(Backbone):
+    """Reads the wrist camera (and declares it); acts like `zero`."""
+
+    name = "wrist-only"
+    version = "1.0"
+    summary = "reads the wrist camera, does nothing with it"
+
+    @classmethod
+    def reads(cls, params) -> frozenset[str]:
+        return frozenset({"camera:robot0_eye_in_hand"})
+
+    def spec(self) -> BackboneSpec:
+        return BackboneSpec(chunk_size=1, cameras=("robot0_eye_in_hand",), proprio=False)
+
+    def act(self, obs: Observation) -> np.ndarray:
+        return DUMMY_ACTION[None, :].copy()
+
+
+class Undeclared(WristOnly):
+    """Declares nothing about what it reads (the interface's default)."""
+
+    name = "undeclared"
+    reads = Backbone.reads
+
+
+class Shade(ObservationStressor):
+    """An observation stressor that declares nothing; darkens whatever images it gets."""
+
+    name = "shade"
+    version = "1.0"
+    summary = "darkens every image it is given"
+    severities = severity_table()
+
+    def observation(self, obs: Observation, rng: np.random.Generator) -> Observation:
+        return obs.replace(images={k: v // 2 for k, v in obs.images.items()})
+
+
+@hookimpl
+def register_backbones(register) -> None:
+    register(WristOnly)
+    register(Undeclared)
+
+
+@hookimpl
+def register_stressors(register) -> None:
+    register(Shade)
