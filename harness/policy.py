@@ -94,6 +94,7 @@ class BackboneLayer(Layer):
         self.proposals: list[tuple[int, int, np.ndarray]] = []
         self._resamples = bool(getattr(backbone, "requery_resamples", False))
         self._spec = None if self._resamples else backbone.spec()
+        self._chunk_size = backbone.spec().chunk_size
         self._last: tuple[int, bytes, np.ndarray] | None = None
 
     def reset(self, instruction: str, context: EpisodeContext) -> None:
@@ -125,6 +126,9 @@ class BackboneLayer(Layer):
             self.backbone_seconds += time.perf_counter() - started
             self.queries += 1
             chunk = as_chunk(raw, self.backbone.name)
+            if len(chunk) > self._chunk_size:  # more than it declared: a guard would judge actions it never planned for
+                raise BadChunk(f"{self.backbone.name} returned {len(chunk)} actions; it declares chunk_size "
+                               f"{self._chunk_size}")
             if query.number == 0 and not self._resamples:
                 self._last = (query.step, key, chunk)
         if self.keep_proposals:

@@ -26,15 +26,16 @@ WRIST = "observation.images.image2"
 CONTEXT = EpisodeContext("libero_spatial", 0, "t0", 0, 0, "unguarded", 220)
 
 
-def save_policy(folder: Path, kind: str, **overrides) -> Path:
-    """A randomly initialised policy with made-up dataset statistics, saved as training would save it."""
+def save_policy(folder: Path, kind: str, size: int = 256, **overrides) -> Path:
+    """A randomly initialised policy with made-up dataset statistics, saved as training would save it (trained on
+    frames of `size` x `size`)."""
     from lerobot.configs.types import FeatureType, PolicyFeature
     from lerobot.policies.act.configuration_act import ACTConfig
     from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
     from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
-    inputs = {IMAGE: PolicyFeature(type=FeatureType.VISUAL, shape=(3, 256, 256)),
-              WRIST: PolicyFeature(type=FeatureType.VISUAL, shape=(3, 256, 256)),
+    inputs = {IMAGE: PolicyFeature(type=FeatureType.VISUAL, shape=(3, size, size)),
+              WRIST: PolicyFeature(type=FeatureType.VISUAL, shape=(3, size, size)),
               "observation.state": PolicyFeature(type=FeatureType.STATE, shape=(8,))}
     outputs = {"action": PolicyFeature(type=FeatureType.ACTION, shape=(7,))}
     common = dict(input_features=inputs, output_features=outputs, pretrained_backbone_weights=None, device="cpu")
@@ -63,7 +64,8 @@ def save_policy(folder: Path, kind: str, **overrides) -> Path:
 def folders(tmp_path_factory):
     root = tmp_path_factory.mktemp("lerobot")
     return {"act": save_policy(root / "act", "act"),
-            "diffusion": save_policy(root / "diffusion", "diffusion", n_obs_steps=2)}
+            "diffusion": save_policy(root / "diffusion", "diffusion", n_obs_steps=2),
+            "act64": save_policy(root / "act64", "act", size=64)}
 
 
 @pytest.fixture(scope="module")
@@ -144,6 +146,51 @@ def test_an_unloadable_folder_is_one_line_and_exit_2(tmp_path):
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert result.returncode == 2 and len(lines) == 1, result.stderr
     assert "config.json is not readable JSON" in lines[0] and not (tmp_path / "run").exists()
+
+
+def test_a_policy_trained_on_other_frames_is_refused_or_resized_on_request(folders, tmp_path, real_obs):
+    """A folder whose image features are 64x64 is not fed 256x256 frames without a word: one line and exit 2, or an
+    explicit resize that the manifest records and the batch carries."""
+    args = ("run", "--suite", "spatial", "--tasks", "0", "--episodes", "1", "--backbone", "lerobot",
+            "--backbone-opt", f"path={folders['act64']}", "--backbone-opt", "device=cpu", "--max-steps", "4",
+            "--workers", "0", "--no-progress")
+    refused = run_cli(*args, "--out", str(tmp_path / "refused"))
+    lines = [line for line in refused.stderr.splitlines() if line.strip()]
+    assert refused.returncode == 2 and len(lines) == 1, refused.stderr
+    assert "trained on observation.images.image frames of 3x64x64, LIBERO renders 3x256x256" in lines[0]
+    assert "--backbone-opt resize=bilinear" in lines[0] and not (tmp_path / "refused").exists()
+    out = tmp_path / "resized"
+    resized = run_cli(*args, "--backbone-opt", "resize=bilinear", "--out", str(out), env={"HF_HUB_OFFLINE": "1"})
+    assert resized.returncode == 0, resized.stderr[-3000:]
+    assert json.loads((out / "records.jsonl").read_text().splitlines()[0])["error"] is None
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["protocol"]["backbone_opts"]["resize"] == "bilinear"  # part of what a comparison must match
+    assert manifest["backbone"]["loaded"]["describe"]["image_adaptation"] == {
+        IMAGE: "3x256x256 -> 3x64x64 (bilinear)", WRIST: "3x256x256 -> 3x64x64 (bilinear)"}
+    backbone = loaded(folders["act64"], resize="area")
+    backbone.reset("pick up the black bowl", CONTEXT)
+    batch = backbone.batch(real_obs)
+    frame = torch.from_numpy(np.ascontiguousarray(real_obs.images["agentview"])).permute(2, 0, 1)[None].float() / 255
+    # area resampling of 256 -> 64 is the mean of each 4x4 block
+    expected = frame.reshape(1, 3, 64, 4, 64, 4).mean(dim=(3, 5))
+    assert batch[IMAGE].shape == (1, 3, 64, 64)
+    torch.testing.assert_close(batch[IMAGE], expected, atol=1e-6, rtol=0)
+    assert backbone.act(real_obs).shape == (20, 7)
+    # what it reads, declared before it loads (ACT tokenises no instruction)
+    assert LeRobotPolicy.reads(backbone.params) == {"camera:agentview", "camera:robot0_eye_in_hand", "proprio"}
+
+
+def test_a_policy_that_tokenises_the_task_reads_the_instruction(folders, tmp_path):
+    copy = tmp_path / "vla"
+    copy.mkdir()
+    for f in folders["act"].iterdir():
+        (copy / f.name).write_bytes(f.read_bytes())
+    pre = json.loads((copy / "policy_preprocessor.json").read_text())
+    assert not inspect_folder(str(copy), ()).reads_instruction
+    pre["steps"].append({"registry_name": "tokenizer_processor", "config": {}})  # as SmolVLA and pi0 save it
+    (copy / "policy_preprocessor.json").write_text(json.dumps(pre))
+    assert inspect_folder(str(copy), ()).reads_instruction
+    assert "instruction" in LeRobotPolicy.reads(LeRobotParams(path=str(copy)))
 
 
 # -- what the policy is fed, against LeRobot's own LIBERO path -------------------------------------------------------

@@ -1,5 +1,6 @@
-"""A third-party backbone and stressors for the reachability tests (`--plugin tests.reach_plugins`): one backbone that
-reads only the wrist camera, one that declares nothing, and an observation stressor that declares nothing."""
+"""Third-party extensions for the tests of what plugins declare (`--plugin tests.declared_plugins`): a backbone that
+reads only the wrist camera, one that declares nothing, one that returns longer chunks than it declares, and an
+observation stressor that declares nothing."""
 
 from __future__ import annotations
 
@@ -35,6 +36,18 @@ class Undeclared(WristOnly):
     reads = Backbone.reads
 
 
+class Overlong(WristOnly):
+    """Declares 2 actions per query and returns 4."""
+
+    name = "overlong"
+
+    def spec(self) -> BackboneSpec:
+        return BackboneSpec(chunk_size=2, proprio=False)
+
+    def act(self, obs: Observation) -> np.ndarray:
+        return np.repeat(DUMMY_ACTION[None, :], 4, axis=0)
+
+
 class Shade(ObservationStressor):
     """An observation stressor that declares nothing; darkens whatever images it gets."""
 
@@ -51,6 +64,7 @@ class Shade(ObservationStressor):
 def register_backbones(register) -> None:
     register(WristOnly)
     register(Undeclared)
+    register(Overlong)
 
 
 @hookimpl

@@ -1,5 +1,6 @@
-"""Reachability: a stressor that changes nothing the backbone reads is said before episode one, marked in records and
-summary, and shown by `list`; undeclared plugins are "unknown", never "does not reach"."""
+"""What extensions declare, checked: reachability (a stressor that changes nothing the backbone reads is said before
+episode one, marked in records and summary, and shown by `list`; undeclared plugins are "unknown", never "does not
+reach"), and a backbone's declared chunk size."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from harness.registry import build_registry, check_extension
 from stress.base import ObservationStressor, severity_table
 from tests.conftest import run_cli
 
-PLUGIN = ("--plugin", "tests.reach_plugins")
+PLUGIN = ("--plugin", "tests.declared_plugins")
 SHORT = ("--suite", "spatial", "--tasks", "0", "--episodes", "1", "--max-steps", "5", "--workers", "1", "--no-progress")
 
 
@@ -94,7 +95,7 @@ def test_a_malformed_declaration_is_refused():
 
     with pytest.raises(TypeError, match="unknown input 'pixels'"):
         check_extension("stressor", Pixels)
-    backbone = build_registry(("tests.reach_plugins",)).get("backbone", "wrist-only").cls
+    backbone = build_registry(("tests.declared_plugins",)).get("backbone", "wrist-only").cls
 
     class Eyes(backbone):
         @classmethod
@@ -103,3 +104,12 @@ def test_a_malformed_declaration_is_refused():
 
     with pytest.raises(UsageError, match="not the string 'camera'"):
         backbone_reads(Eyes, None)
+
+
+def test_a_chunk_longer_than_the_declared_chunk_size_is_an_error_record(tmp_path):
+    out = tmp_path / "run"
+    proc = run_cli(*SHORT, *PLUGIN, "--backbone", "overlong", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    record = json.loads((out / "records.jsonl").read_text().splitlines()[0])
+    assert record["error"]["type"] == "BadChunk" and record["steps"] == 0
+    assert record["error"]["message"] == "overlong returned 4 actions; it declares chunk_size 2"
