@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -50,8 +51,32 @@ def check_backbone(resolved: Resolved) -> None:
             gcheck(resolved.guard_params, resolved.config.calibration)
 
 
+def check_writable_dir(path: Path, flag: str = "--out", given: Path | None = None) -> None:
+    """One line naming the fix when `path` cannot be (or become) a directory this process writes in (`given`: what
+    the user typed, when `path` is derived from it, e.g. a file's folder)."""
+    given = path if given is None else given
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{flag} {given}: {path} is a file, not a directory; choose another {flag}")
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise UsageError(f"{flag} {given}: {existing} is a file, so no directory can be made under it; "
+                         f"choose another {flag}")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise UsageError(f"{flag} {given}: {existing} is not writable; choose another {flag}")
+
+
+def make_dir(path: Path, flag: str = "--out") -> None:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # a read-only file system, a quota: what os.access cannot foresee
+        raise UsageError(f"{flag} {path}: cannot create it ({exc.strerror or exc}); choose another {flag}") from None
+
+
 def prepare_run_dir(out: Path, resume: bool, manifest: dict[str, Any]) -> list[EpisodeRecord]:
     """Create or reopen a run directory; returns the records already there (resume)."""
+    check_writable_dir(out)
     manifest_path = out / "manifest.json"
     if out.exists() and any(out.iterdir()):
         if not resume:
@@ -124,7 +149,7 @@ def execute(
     if resume and existing:
         run_id = existing[0].run_id
         manifest["run_id"] = run_id
-    run_dir.mkdir(parents=True, exist_ok=True)
+    make_dir(run_dir)
     if not (run_dir / "manifest.json").exists():
         write_json_atomic(run_dir / "manifest.json", manifest)
     todo = pending(config, existing)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 
+from pathlib import Path
+
 import pytest
 
 from tests.conftest import run_cli
@@ -90,3 +92,56 @@ def test_list_shows_every_kind_with_its_origin():
     zero_line = next(line for line in text.splitlines() if line.strip().startswith("zero "))
     assert "rcrm-harness 0.1.0" in zero_line
     assert "libero_spatial" in text and "aliases spatial" in text
+
+
+@pytest.mark.parametrize("guard, expected", [
+    ("identity", "--calibration calib.json: guard identity does not use a calibration file; drop --calibration"),
+    ("off", "--calibration calib.json: there is no guard to calibrate (--guard off)"),
+])
+def test_a_calibration_for_a_guard_that_does_not_use_one_is_refused(tmp_path, capsys, guard, expected):
+    from harness.cli import main
+
+    out = tmp_path / "run"
+    assert main([*BASE, "--guard", guard, "--calibration", "calib.json", "--out", str(out)]) == 2
+    (line,) = [x for x in capsys.readouterr().err.splitlines() if x.startswith("error:")]
+    assert expected in line and not out.exists()
+
+
+def test_an_unusable_out_is_one_line_and_exit_2(tmp_path, capsys):
+    from harness.cli import main
+
+    a_file = tmp_path / "file"
+    a_file.write_text("keep me")
+    cases = [(a_file / "run", f"{a_file} is a file, so no directory can be made under it"),
+             (a_file, f"{a_file} is a file, not a directory"),
+             # not writable even by root: /sys refuses new entries ("cannot create it" or "not writable")
+             (Path("/sys/rcrm-harness-test/run"), "choose another --out")]
+    for out, expected in cases:
+        assert main([*BASE, "--out", str(out)]) == 2, out
+        (line,) = [x for x in capsys.readouterr().err.splitlines() if x.startswith("error:")]
+        assert expected in line and line.startswith(f"error: --out {out}: "), line
+    calibrate = run_cli("calibrate", "--suite", "spatial", "--out", str(a_file / "calibration.json"))
+    (line,) = error_lines(calibrate)
+    assert calibrate.returncode == 2 and f"{a_file} is a file, not a directory" in line
+    assert a_file.read_text() == "keep me"
+
+
+def test_run_help_states_every_default():
+    from harness.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    options = [a for a in sub.choices["run"]._actions if a.option_strings and a.dest != "help"]
+    undocumented = [a.option_strings[0] for a in options if not a.help or not ("default" in a.help or "required" in a.help)]
+    assert undocumented == []
+    executor = next(a for a in options if a.dest == "executor")
+    assert "Ray" in executor.help and "local" in executor.help
+
+
+def test_calibrate_spells_out_and_resume_as_run_does(tmp_path):
+    out = tmp_path / "calibration.json"
+    both = run_cli("calibrate", "--suite", "spatial", "--out", str(out), "--resume", str(tmp_path / "other.json"))
+    (line,) = error_lines(both)
+    assert both.returncode == 2 and f"--resume {tmp_path / 'other.json'} and --out {out} name different files" in line
+    run_both = run_cli("run", "--suite", "spatial", "--out", str(tmp_path / "a"), "--resume", str(tmp_path / "b"))
+    (line,) = error_lines(run_both)
+    assert run_both.returncode == 2 and "name different directories" in line

@@ -25,7 +25,7 @@ DEFAULT_INITS = "40-49"
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("calibrate", help="write RCRM-Guard's calibration file from clean episodes",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--suite", required=False, help="suite name or alias (e.g. spatial)")
+    p.add_argument("--suite", required=False, help="suite name or alias, required (e.g. spatial)")
     p.add_argument("--backbone", default="scripted", help="backbone name (default: scripted)")
     p.add_argument("--backbone-opt", action="append", default=[], metavar="KEY=VALUE", help="backbone option")
     p.add_argument("--tasks", help="task indices, e.g. 0,3,5-9 (default: all)")
@@ -33,12 +33,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--guard-opt", action="append", default=[], metavar="KEY=VALUE",
                    help="guard options of the recording guard (e.g. gripper_dwell=8)")
     p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
-    p.add_argument("--max-steps", type=int, default=None, metavar="N", help="override the suite's budget")
+    p.add_argument("--max-steps", type=int, default=None, metavar="N", help="override the suite's budget (default: the suite's)")
     p.add_argument("--out", help="calibration file (default: results/calibration-<suite>-<backbone>.json)")
     p.add_argument("--run-dir", help="where the calibration run's records go (default: next to --out, .run)")
-    p.add_argument("--resume", action="store_true", help="continue an interrupted calibration run")
+    p.add_argument("--resume", nargs="?", const=True, default=None, metavar="OUT",
+                   help="continue an interrupted calibration, as run's --resume: --resume FILE, or --out FILE --resume "
+                        "(default: a new calibration; an existing --out is refused)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count)")
-    p.add_argument("--episode-timeout", type=float, default=None, help="wall-clock seconds per episode")
+    p.add_argument("--episode-timeout", type=float, default=None, metavar="SECONDS",
+                   help="wall-clock limit per episode (default: no limit)")
     p.add_argument("--plugin", action="append", default=[], metavar="MODULE", help="load a plugin module")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(handler=main)
@@ -76,9 +79,17 @@ def main(args: argparse.Namespace) -> int:
 
     if not args.suite:
         raise UsageError("--suite is required (e.g. --suite spatial)")
-    out = Path(args.out or f"results/calibration-{args.suite}-{args.backbone}.json")
+    from harness.session import check_writable_dir
+
+    resume_out = args.resume if isinstance(args.resume, str) else None
+    if resume_out and args.out and Path(resume_out).resolve() != Path(args.out).resolve():
+        raise UsageError(f"--resume {resume_out} and --out {args.out} name different files")
+    out = Path(resume_out or args.out or f"results/calibration-{args.suite}-{args.backbone}.json")
     if out.suffix != ".json":
         raise UsageError(f"--out {out}: the calibration file must end in .json")
+    if out.is_dir():
+        raise UsageError(f"--out {out}: that is a directory; name the calibration file, e.g. {out / 'calibration.json'}")
+    check_writable_dir(out.parent, "--out", given=out)
     run_dir = Path(args.run_dir) if args.run_dir else out.with_suffix(".run")
     if out.exists() and not args.resume:
         raise UsageError(f"--out {out} exists: remove it, choose another --out, or add --resume")

@@ -14,40 +14,49 @@ from harness.registry import build_registry
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run episodes (the default command)", description=__doc__)
-    p.add_argument("--suite", help="suite name or alias: spatial, object, goal, 10/long, 90, ... (see list)")
+    p.add_argument("--suite", help="suite name or alias, required: spatial, object, goal, 10/long, 90, ... (see list)")
     p.add_argument("--tasks", help="task indices, e.g. 0,3,5-9 (default: all)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--episodes", type=int, help="init states 0..N-1 per task (default: all 50)")
-    g.add_argument("--init", help="init-state indices, e.g. 40-49")
+    g.add_argument("--init", help="init-state indices, e.g. 40-49 (default: all 50)")
     p.add_argument("--backbone", default="scripted", help="backbone name (default: scripted)")
-    p.add_argument("--backbone-opt", action="append", metavar="KEY=VALUE", help="backbone option (repeatable)")
+    p.add_argument("--backbone-opt", action="append", metavar="KEY=VALUE",
+                   help="backbone option (repeatable; default: none; `list --params` shows each)")
     p.add_argument("--stress", default="none", help="stressors, comma-separated (default: none)")
     p.add_argument("--severity", help="severity 0..5, or a sweep like 1-5 (default: each stressor's default)")
-    p.add_argument("--stress-opt", action="append", metavar="STRESSOR.PARAM=VALUE", help="stressor parameter")
-    p.add_argument("--guard", default="off", help="off (unguarded arm only), on (paired arms, RCRM-Guard), or a guard name")
-    p.add_argument("--guard-opt", action="append", metavar="KEY=VALUE", help="guard option (repeatable)")
-    p.add_argument("--calibration", help="RCRM-Guard calibration file written by `rcrm-harness calibrate`; default: "
+    p.add_argument("--stress-opt", action="append", metavar="STRESSOR.PARAM=VALUE",
+                   help="stressor parameter over its severity's value (repeatable; default: none)")
+    p.add_argument("--guard", default="off",
+                   help="off (unguarded arm only; the default), on (paired arms, RCRM-Guard), or a guard name")
+    p.add_argument("--guard-opt", action="append", metavar="KEY=VALUE", help="guard option (repeatable; default: none)")
+    p.add_argument("--calibration", metavar="FILE", help="RCRM-Guard calibration file written by `rcrm-harness calibrate`; default: "
                    "the one shipped for the backbone and suite if any (scripted on spatial), `none` for none")
     p.add_argument("--max-steps", type=int, default=None, metavar="N",
-                   help="override the suite's official budget (short horizons for wiring tests; not comparable)")
+                   help="override the suite's official budget (default: the suite's; short horizons for wiring "
+                        "tests, not comparable)")
     p.add_argument("--seed", type=int, default=0, help="run seed: keys every stress realisation (default 0)")
-    p.add_argument("--out", help="run directory (default: results/<run-id>)")
+    p.add_argument("--out", metavar="RUN_DIR", help="run directory (default: results/<run-id>)")
     p.add_argument("--resume", nargs="?", const=True, default=None, metavar="RUN_DIR",
-                   help="continue a run: skip episodes whose record exists")
+                   help="continue the run in RUN_DIR (or in --out): skip episodes whose record exists (default: a "
+                        "new run, into an empty --out)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count; 0 = in-process)")
-    p.add_argument("--episode-timeout", type=float, default=None, help="wall-clock seconds per episode")
+    p.add_argument("--episode-timeout", type=float, default=None, metavar="SECONDS",
+                   help="wall-clock limit per episode; one that runs longer is a timeout record (default: no limit)")
     p.add_argument("--retries", type=int, default=1, help="retries of an episode whose worker crashed (default 1)")
     p.add_argument("--action-bounds", choices=("fail", "clip"), default="fail",
                    help="an action outside [-1,1]: fail the episode (default) or clip it and count it")
     p.add_argument("--render", choices=RENDER_MODES, default="on-demand",
                    help="render only what is read (default) or every step, as the official loop does")
-    p.add_argument("--save-trajectories", action="store_true", help="write executed and proposed actions (.npz)")
-    p.add_argument("--video", type=int, default=0, metavar="N", help="MP4s of the first N episodes per arm (in each stress condition)")
+    p.add_argument("--save-trajectories", action="store_true", help="write executed and proposed actions (.npz; default: off)")
+    p.add_argument("--video", type=int, default=0, metavar="N", help="MP4s of the first N episodes per arm in each stress condition (default 0: none)")
     p.add_argument("--plugin", action="append", default=[], metavar="MODULE",
-                   help="load an unpackaged plugin module (no:NAME blocks one)")
-    p.add_argument("--executor", choices=("local", "ray"), default="local")
-    p.add_argument("--address", help="Ray cluster address (with --executor ray)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+                   help="load an unpackaged plugin module (no:NAME blocks one; default: installed plugins only)")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="where episodes run: local worker processes (default), or Ray actors, one per worker, "
+                        "fed one task's episodes at a time (same records; pip install 'rcrm-harness[ray]')")
+    p.add_argument("--address", help="Ray cluster to join, e.g. ray://head:10001 or auto (with --executor ray; "
+                   "default: a private Ray instance on this machine with --workers CPUs)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (default: a bar with ETA on stderr)")
     p.set_defaults(handler=main)
 
 
@@ -89,6 +98,10 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
         args.stress, args.severity, split_assignments(args.stress_opt, flag="--stress-opt"), registry
     )
     guard = guard_name(args.guard, registry)
+    if args.calibration not in (None, "none") and not (guard and registry.get("guard", guard).cls.uses_calibration):
+        raise UsageError(f"--calibration {args.calibration}: " + (
+            f"guard {guard} does not use a calibration file; drop --calibration" if guard else
+            "there is no guard to calibrate (--guard off); add --guard on, or drop --calibration"))
     backbone_opts = tuple(sorted(split_assignments(args.backbone_opt, flag="--backbone-opt").items()))
     guard_opts = tuple(sorted(split_assignments(args.guard_opt, flag="--guard-opt").items()))
     config = RunConfig(

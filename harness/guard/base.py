@@ -38,6 +38,8 @@ class Guard(abc.ABC):
     Params: ClassVar[type] = NoParams
     # True when the guard reads simulator state a real robot lacks (a snapshot used as a model); records say so.
     privileged: ClassVar[bool] = False
+    # True when `load` reads the `--calibration` file; `run` refuses `--calibration` for a guard that does not.
+    uses_calibration: ClassVar[bool] = False
 
     def __init__(self, params: Any) -> None:
         self.params = params

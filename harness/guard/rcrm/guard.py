@@ -42,6 +42,7 @@ class RcrmGuard(Guard):
     summary = ("RCRM-Guard: reward center (rule/heuristic/neural/value), contextual centering, clean-calibrated "
                "risk, budgeted repair (project, plan, re-query vote)")
     Params = RcrmParams
+    uses_calibration = True
 
     @classmethod
     def check_params(cls, params: RcrmParams, calibration: str | None) -> None:
