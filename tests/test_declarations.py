@@ -28,6 +28,8 @@ def test_a_camera_stressor_on_a_blind_backbone_is_said_before_episode_one(tmp_pa
     assert len(warning) == 1 and len(result) == 1 and warning[0] < result[0], proc.stderr
     assert "does not reach backbone zero" in lines[warning[0]] and "zero reads nothing" in lines[warning[0]]
     assert "(does not reach this backbone)" in lines[result[0]]
+    # the run's last line speaks percentage points, like check, compare and the report
+    assert lines[result[0]].endswith("paired difference (guarded - unguarded) +0.0 pp")
     records = [json.loads(line) for line in (out / "records.jsonl").read_text().splitlines()]
     assert len(records) == 2 and all(r["stress"][0]["reach"] == DOES_NOT_REACH for r in records)
     summary = json.loads((out / "summary.json").read_text())

@@ -195,46 +195,7 @@ def test_check_refuses_what_it_cannot_judge(tmp_path, capsys):
     assert cli_main(["check", str(tmp_path / "nothing"), "--non-regression"]) == 2
 
 
-# -- compare ------------------------------------------------------------------------------------------------------
-
-
-def test_compare_pairs_two_guard_variants(tmp_path):
-    a = _clean_run(tmp_path / "a", harm=0.0, rescue=0.0, seed_rng=3, inits=range(20))
-    b = _clean_run(tmp_path / "b", harm=0.0, rescue=0.5, seed_rng=3, inits=range(20))
-    mb = json.loads((b / "manifest.json").read_text())
-    mb["protocol"]["guard"] = "rcrm"
-    mb["protocol"]["guard_opts"] = {"variant": "no-rule"}
-    (b / "manifest.json").write_text(json.dumps(mb))
-    out = tmp_path / "cmp.json"
-    proc = run_cli("compare", str(a), str(b), "--json", str(out))
-    assert proc.returncode == 0, proc.stderr
-    result = json.loads(out.read_text())
-    c = result["conditions"]["none"]
-    # same generator seed for both constructions: identical unguarded arms, B's guard rescues failures only
-    assert c["a_only"] == 0 and c["b_only"] > 0 and c["pairs"] == 100
-    assert result["unguarded_agreement"] == {"pairs": 100, "success_differs": 0, "digest_differs": 0}
-    assert c["bootstrap"]["difference"] == pytest.approx(c["b_only"] / 100)
-    assert "none: A " in proc.stdout and "A/A" in proc.stdout
-
-
-@pytest.mark.parametrize("change,expected", [
-    (lambda p: p.update(seed=1), "seed: 0 vs 1"),
-    (lambda p: p.update(backbone_version="2.0"), "backbone_version: '1.0' vs '2.0'"),
-    (lambda p: p.update(max_steps=100), "max_steps: 220 vs 100"),
-    (lambda p: p["versions"].update(mujoco="3.3.3"), "versions:"),
-    (lambda p: p.update(stress={"none": [], "action@1": [{"name": "action", "params": {"sigma": 0.1}}]}), "stress:"),
-])
-def test_compare_refuses_mismatched_protocols(tmp_path, capsys, change, expected):
-    a = _clean_run(tmp_path / "a", harm=0.0, rescue=0.0, seed_rng=4, inits=range(5))
-    b = _clean_run(tmp_path / "b", harm=0.0, rescue=0.0, seed_rng=4, inits=range(5))
-    mb = json.loads((b / "manifest.json").read_text())
-    change(mb["protocol"])
-    (b / "manifest.json").write_text(json.dumps(mb))
-    assert cli_main(["compare", str(a), str(b)]) == 2
-    captured = capsys.readouterr()
-    lines = captured.err.strip().splitlines()
-    assert len(lines) == 1 and "the protocol differs" in lines[0] and expected in lines[0], lines
-    assert captured.out == ""
+# `compare` is tested in tests/test_compare.py.
 
 
 # -- report -------------------------------------------------------------------------------------------------------
