@@ -17,8 +17,12 @@ condition is a clean run under another name. A side that declares nothing is `un
 from __future__ import annotations
 
 from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any
 
 from harness.errors import UsageError
+
+if TYPE_CHECKING:  # only for the annotation: stressors import this module, which must not import the registry
+    from harness.config import Resolved
 
 INPUTS = ("camera", "proprio", "instruction", "sim", "action")
 # Changes that act on the episode itself, not on a reading: they reach whatever the backbone reads.
@@ -101,14 +105,13 @@ def _declared(values: Iterable[str] | None, owner: str) -> frozenset[str] | None
         raise UsageError(f"{exc}; fix the plugin's declaration") from None
 
 
-def condition_reach(resolved: object) -> dict[str, dict[str, object]]:
+def condition_reach(resolved: Resolved) -> dict[str, dict[str, Any]]:
     """Per stress condition of a resolved run: its status, each stressor's status and changes, what the backbone
-    reads. `resolved` is a `harness.config.Resolved` (duck-typed: stressors import this module, which must not
-    import the registry)."""
-    entry = resolved.backbone_entry  # type: ignore[attr-defined]
-    reads = backbone_reads(entry.cls, resolved.backbone_params)  # type: ignore[attr-defined]
-    out: dict[str, dict[str, object]] = {}
-    for stress_id, stressors in resolved.stress.items():  # type: ignore[attr-defined]
+    reads (what the manifest carries and `run` warns about)."""
+    entry = resolved.backbone_entry
+    reads = backbone_reads(entry.cls, resolved.backbone_params)
+    out: dict[str, dict[str, Any]] = {}
+    for stress_id, stressors in resolved.stress.items():
         if not stressors:
             continue
         changes = {s.name: stressor_changes(s.cls, params) for s, _severity, params in stressors}
@@ -123,19 +126,20 @@ def condition_reach(resolved: object) -> dict[str, dict[str, object]]:
     return out
 
 
-def warning_lines(reach_by_condition: dict[str, dict[str, object]]) -> list[str]:
+def warning_lines(reach_by_condition: dict[str, dict[str, Any]]) -> list[str]:
     """What `run` says before episode one about conditions that cannot (or may not) reach the backbone."""
     lines = []
     unknown = []
     for stress_id, info in reach_by_condition.items():
-        backbone, reads = info["backbone"], info["backbone_reads"]
+        backbone = info["backbone"]
+        reads = ", ".join(info["backbone_reads"] or []) or "nothing"
         if info["status"] == DOES_NOT_REACH:
-            what = "; ".join(f"{name} changes {', '.join(c) if c else 'nothing'}"  # type: ignore[arg-type]
-                             for name, c in info["changes"].items())  # type: ignore[attr-defined]
+            what = "; ".join(f"{name} changes {', '.join(c) if c else 'nothing'}"
+                             for name, c in info["changes"].items())
             lines.append(
-                f"warning: stress condition {stress_id} does not reach backbone {backbone} ({what}; {backbone} "
-                f"reads {', '.join(reads) if reads else 'nothing'}): the backbone acts as without stress (only a guard "  # type: ignore[arg-type]
-                "that reads it can see it); records and summary mark the condition 'does not reach'"
+                f"warning: stress condition {stress_id} does not reach backbone {backbone} ({what}; {backbone} reads "
+                f"{reads}): the backbone acts as without stress (only a guard that reads it can see it); records and "
+                "summary mark the condition 'does not reach'"
             )
         elif info["status"] == UNKNOWN:
             unknown.append(stress_id)
