@@ -62,10 +62,9 @@ class ActionPreset(ActionStressor):
     | 5 | 1 | 0.85 | 0.03 | 0.15 | 0.2 | 0.1 | 0.05 |
 
     Tuned on the privileged `scripted` expert (it re-plans every 8 actions). Measured on LIBERO-Spatial, tasks 0-9 x
-    init states 0-4, unguarded: severity 0..5 succeed 98, 88, 72, 30, 4, 0 % (docs/stressors.md). The
-    transient parts carry the weight: in single-part tuning runs (5 tasks, one init state) noise at std 0.2 or
-    bursts at p 0.1 alone left 1 success in 5, flips at p 0.04 3 in 5, and a one-step delay, bias 0.02 or drops at
-    p 0.1 alone 4 in 5. Bias, gain and (from severity 4) delay stay low; no re-query repairs them.
+    init states 0-9, unguarded: severity 0..5 succeed 100, 86, 71, 33, 4, 0 % (docs/stressors.md). The transient
+    parts (noise, bursts, gripper flips, drops) carry the weight; bias, gain and (from severity 4) delay stay low, and
+    no re-query repairs them.
 
     Every column can be overridden (`--stress-opt action.burst_p=0.2`); set the others to their severity-0 values
     to study one fault alone.
