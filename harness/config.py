@@ -76,15 +76,24 @@ class RunConfig:
     workers: int = 1
     episode_timeout: float | None = None
     retries: int = 1
-    action_bounds: str = "fail"
+    action_bounds: str = "pass"
     render: str = "on-demand"
     save_trajectories: bool = False
     video: int = 0
+    # Demonstration capture (`rcrm-harness demos`): None = off, else the frame size kept (0 = native 256).
+    demo_frames: int | None = None
     plugins: tuple[str, ...] = ()
     executor: str = "local"
     address: str | None = None
     # Overrides the suite's official budget (short horizons for wiring tests); recorded in the protocol.
     max_steps: int | None = None
+    # `inits` index the suite's official init states, or fresh placements of this seed (harness.init_source).
+    init_source: str = "official"
+    init_seed: int | None = None
+    # auto: one served model shared by the workers for a GPU backbone, a copy per worker otherwise (harness.shared_model)
+    model_copies: str = "auto"
+    # Set by the run for its workers, never by the user: the 127.0.0.1 addresses of the shared model's servers.
+    served_at: tuple[str, ...] = ()
 
     @property
     def arms(self) -> tuple[str, ...]:

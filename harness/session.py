@@ -6,12 +6,15 @@ leaves any existing run directory untouched.
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import datetime as dt
 import json
 import os
 import sys
 import warnings
 from pathlib import Path
+from collections.abc import Iterator
 from typing import Any
 
 from harness.config import Resolved, RunConfig, resolve
@@ -22,6 +25,7 @@ from harness.progress import Progress
 from harness.reach import DOES_NOT_REACH, condition_reach, warning_lines
 from harness.records import EpisodeRecord, RecordError, read_records, write_json_atomic
 from harness.registry import Registry
+from harness.shared_model import SharedModel, gpu_count, start_shared_model, uses_shared_model
 from harness.runner import RunAborted, finalize_records, final_records, make_executor, pending, plan
 from harness.summary import summarize
 
@@ -120,6 +124,7 @@ def load_resume_config(run_dir: Path) -> tuple[RunConfig, list[str]]:
     for cond in cfg.pop("conditions_full", None) or []:
         conds.append(StressCondition(tuple((n, s, tuple(map(tuple, o))) for n, s, o in cond)))
     cfg.pop("conditions", None)
+    cfg.pop("served_at", None)  # a finished run's server addresses mean nothing to its resumption
     for key in ("tasks", "inits", "plugins"):
         cfg[key] = tuple(cfg[key])
     for key in ("backbone_opts", "guard_opts"):
@@ -146,6 +151,11 @@ def execute(
     manifest["reach"] = reach
     ensure_gl()
     existing = prepare_run_dir(run_dir, resume, manifest)
+    shared = None
+    if uses_shared_model(config) and pending(config, existing):
+        shared = start_shared_model(config, gpu_count(config, registry))
+        manifest["backbone"]["shared_model"] = shared.describe()
+        config = dataclasses.replace(config, served_at=shared.addresses)
     if resume and existing:
         run_id = existing[0].run_id
         manifest["run_id"] = run_id
@@ -165,12 +175,13 @@ def execute(
         print(line, file=sys.stderr)
     if config.guard == "rcrm":
         print(f"rcrm-harness: RCRM-Guard calibration: {calibration_label(config.calibration)}", file=sys.stderr)
+    warn_calibration_overlap(resolved, suite.name)
     from harness.records import RecordWriter
 
     bar = Progress(total=len(todo), enabled=progress, arms=config.arms)
     executor = make_executor(config, run_id, str(run_dir))
     aborted: str | None = None
-    with RecordWriter(records_path) as writer:
+    with RecordWriter(records_path) as writer, _stopping(shared):
 
         def on_record(record: EpisodeRecord) -> None:
             writer.write(record)
@@ -203,6 +214,16 @@ def execute(
     return 0
 
 
+@contextlib.contextmanager
+def _stopping(shared: SharedModel | None) -> Iterator[None]:
+    """The run's shared model servers end with the run, however it ends."""
+    try:
+        yield
+    finally:
+        if shared is not None:
+            shared.stop()
+
+
 def print_summary(summary: dict[str, Any], run_dir: Path) -> None:
     for stress_id, entry in summary["conditions"].items():
         parts = []
@@ -217,11 +238,31 @@ def print_summary(summary: dict[str, Any], run_dir: Path) -> None:
     print(f"records: {run_dir / 'records.jsonl'}", file=sys.stderr)
 
 
+def warn_calibration_overlap(resolved: Resolved, suite: str) -> int:
+    """Before episode one: say how many of the run's scenes the guard's calibration was fitted on (their records
+    carry `calibration_overlap: true`). Returns that number."""
+    from harness.init_source import init_key
+    from harness.worker import calibration_episodes
+
+    fitted = calibration_episodes(resolved)
+    config = resolved.config
+    overlap = [(t, i) for t in config.tasks for i in config.inits
+               if init_key(suite, t, config.init_source, i, config.init_seed) in fitted]
+    if overlap:
+        t, i = overlap[0]
+        print(f"warning: {len(overlap)} of this run's {len(config.tasks) * len(config.inits)} scenes are episodes the "
+              f"guard's calibration was fitted on (first: task {t}, init {i}); their pairs evaluate on calibration "
+              f"data and are marked calibration_overlap in the records. Calibrate on fresh placements "
+              f"(`rcrm-harness calibrate --init fresh:10`) or evaluate on other init states.", file=sys.stderr)
+    return len(overlap)
+
+
 def calibration_label(path: str | None) -> str:
     from harness.guard.rcrm.shipped import SHIPPED_DIR
 
     if path is None:
         return "none (rule channel only; `rcrm-harness calibrate` writes one)"
     if Path(path).parent == SHIPPED_DIR:
-        return f"shipped with rcrm-harness ({Path(path).name}: clean init states 40-49; --calibration none to drop it)"
+        return (f"shipped with rcrm-harness ({Path(path).name}: clean fresh placements, none of the official init "
+                f"states; --calibration none to drop it)")
     return path

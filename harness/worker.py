@@ -21,11 +21,14 @@ from harness.config import Resolved, RunConfig, StressCondition, resolve
 from harness.env import TaskEnv
 from harness.episode import WAIT_STEPS, EpisodeOutcome, actions_digest, run_episode
 from harness.guard.base import GuardLayer
+from harness.init_source import OFFICIAL, FreshPlacement, init_key, init_token, placement
 from harness.policy import BackboneLayer, Layer
 from harness.reach import UNKNOWN, condition_reach
 from harness.records import EpisodeRecord
+from harness.shared_model import make_backbone
 from harness.registry import build_registry
 from harness.stress_layers import build_stack
+from harness.demos.recorder import DEMO_CAMERAS, DemoRecorder, demo_path
 from harness.video import EpisodeVideo, video_path
 from stress.base import SimStressor, Stressor
 
@@ -46,8 +49,9 @@ class EpisodeSpec:
         return (self.task_id, self.init_index, self.stress_id, self.arm)
 
 
-def pair_key(suite: str, task_id: int, init_index: int, seed: int, stress_id: str) -> str:
-    return f"{suite}|t{task_id}|i{init_index}|s{seed}|{stress_id}"
+def pair_key(suite: str, task_id: int, init_index: int, seed: int, stress_id: str, init_source: str = OFFICIAL,
+             init_seed: int | None = None) -> str:
+    return f"{suite}|t{task_id}|{init_token(init_source, init_index, init_seed)}|s{seed}|{stress_id}"
 
 
 class EpisodeRunner:
@@ -60,13 +64,15 @@ class EpisodeRunner:
         self.registry = build_registry(config.plugins)
         self.resolved: Resolved = resolve(config, self.registry)
         self.suite = self.resolved.suite_entry.cls()
-        self.backbone = self.resolved.backbone_entry.cls(self.resolved.backbone_params)
+        self.backbone = make_backbone(config, self.resolved.backbone_entry.cls, self.resolved.backbone_params)
         self.backbone.load()
         self.spec = self.backbone.spec()
+        self.backbone_facts = type(self.backbone).suite_facts(self.resolved.backbone_params, self.suite.name)
         self.guard = None
         if self.resolved.guard_entry is not None:
             self.guard = self.resolved.guard_entry.cls(self.resolved.guard_params)
             self.guard.load(config.calibration)
+        self.calibration_episodes = calibration_episodes(self.resolved)
         self.max_envs = max_envs
         self.envs: dict[int, TaskEnv] = {}
         self.env_constructions = 0
@@ -127,10 +133,13 @@ class EpisodeRunner:
             c for s in stressors for c in getattr(s, "cameras", ()) if s.channel == "observation"
         )
         video = self._video(spec, policy)
+        demo = self._demo(spec)
+        if demo is not None:
+            extra_cameras = tuple(dict.fromkeys(extra_cameras + demo.cameras))
         started = time.perf_counter()
         try:
             env = self.env_for(spec.task_id)
-            init_state = suite.init_states(spec.task_id)[spec.init_index]
+            init_state = self.init_state(spec)
         except Exception as exc:  # noqa: BLE001 - an env that cannot be built is this episode's failure
             outcome = failed_outcome(type(exc).__name__, str(exc), "env", time.perf_counter() - started)
         else:
@@ -146,18 +155,42 @@ class EpisodeRunner:
                 action_bounds=cfg.action_bounds,
                 render=cfg.render,
                 on_frame=video,
+                on_step=demo,
             )
         if video is not None:
             video.close()
             if video.error:
                 print(f"warning: video of {spec.stress_id} t{spec.task_id} i{spec.init_index} {spec.arm} not written: "
                       f"{video.error}", file=sys.stderr, flush=True)
+        if demo is not None:
+            demo.save(success=outcome.success, instruction=task.instruction,
+                      meta={"task": spec.task_id, "init": spec.init_index, "stress": spec.stress_id, "arm": spec.arm})
         trajectory = self._save_trajectory(spec, outcome) if cfg.save_trajectories else None
         record = self.record(spec, task.name, task.instruction, outcome, trajectory)
-        if video is not None and cfg.render != "every-step":
+        report = self._backbone_report()
+        if report is not None:
+            record = dataclasses.replace(record, backbone_report=report)
+        if (video is not None or demo is not None) and cfg.render != "every-step":
             # A video renders both cameras at every step (the official loop): the record says so.
             record = dataclasses.replace(record, render="every-step")
         return record
+
+    def _demo(self, spec: EpisodeSpec) -> DemoRecorder | None:
+        if self.config.demo_frames is None or self.run_dir is None:
+            return None
+        return DemoRecorder(demo_path(self.run_dir, spec.stress_id, spec.task_id, spec.init_index, spec.arm),
+                            self.config.demo_frames, DEMO_CAMERAS)
+
+    def init_state(self, spec: EpisodeSpec) -> np.ndarray | FreshPlacement:
+        cfg = self.config
+        if cfg.init_source == OFFICIAL:
+            return self.suite.init_states(spec.task_id)[spec.init_index]
+        return placement(self.suite.name, spec.task_id, spec.init_index, cfg.init_seed or 0)
+    def _backbone_report(self) -> dict[str, Any] | None:
+        try:
+            return self.backbone.episode_report()
+        except Exception as exc:  # noqa: BLE001 - a report that fails must not cost the episode its record
+            return {"report_error": f"{type(exc).__name__}: {exc}"}
 
     def _video(self, spec: EpisodeSpec, policy: Layer) -> EpisodeVideo | None:
         """The frame writer when this episode is among the first `--video N` of its (condition, arm), else None.
@@ -195,7 +228,14 @@ class EpisodeRunner:
             privileged=bool(self.spec.privileged or (guarded and self.guard.privileged)),
             guard=guard_label(self.guard.name, self.guard.params) if guarded else None,
             trajectory=trajectory,
+            calibration_overlap=self._calibration_overlap(spec),
+            backbone_facts=self.backbone_facts,
         )
+
+    def _calibration_overlap(self, spec: EpisodeSpec) -> bool:
+        cfg = self.config
+        return init_key(self.suite.name, spec.task_id, cfg.init_source, spec.init_index, cfg.init_seed) in \
+            self.calibration_episodes
 
     def _save_trajectory(self, spec: EpisodeSpec, outcome: EpisodeOutcome) -> str | None:
         if self.run_dir is None:
@@ -214,6 +254,14 @@ class EpisodeRunner:
         np.savez_compressed(tmp, **arrays)
         os.replace(tmp, folder / name)
         return f"trajectories/{name}"
+
+
+def calibration_episodes(resolved: Resolved) -> frozenset[str]:
+    """The scenes (`harness.init_source.init_key`) the run's guard calibration was fitted on, as its guard reads them
+    from the file; empty without a guard, a calibration, or a guard that cannot tell."""
+    if resolved.guard_entry is None or not resolved.config.calibration:
+        return frozenset()
+    return frozenset(resolved.guard_entry.cls.calibration_episodes(resolved.config.calibration))
 
 
 def guard_label(name: str, params: Any) -> str:
@@ -237,6 +285,8 @@ def build_record(
     privileged: bool,
     guard: str | None,
     trajectory: str | None = None,
+    calibration_overlap: bool = False,
+    backbone_facts: dict[str, Any] | None = None,
 ) -> EpisodeRecord:
     """The one place an episode record is made, for finished episodes and for those a worker never reported."""
     return EpisodeRecord(
@@ -263,9 +313,15 @@ def build_record(
         wall_s=round(outcome.wall_s, 4),
         backbone_s=round(outcome.backbone_s, 4),
         error=outcome.error,
-        pair_key=pair_key(suite_name, spec.task_id, spec.init_index, config.seed, spec.stress_id),
+        pair_key=pair_key(suite_name, spec.task_id, spec.init_index, config.seed, spec.stress_id, config.init_source,
+                          config.init_seed),
+        init_source=config.init_source,
+        init_seed=config.init_seed,
+        calibration_overlap=calibration_overlap,
+        backbone_facts=dict(backbone_facts or {}),
         actions_digest=outcome.actions_digest,
-        clipped_actions=outcome.clipped_actions,
+        out_of_bounds_actions=outcome.out_of_bounds_actions,
+        channel_redraws=outcome.channel_redraws,
         attempt=spec.attempt,
         render=config.render,
         stress=outcome.stress,
@@ -288,5 +344,5 @@ def failed_outcome(error_type: str, message: str, phase: str, wall: float) -> Ep
         actions_digest=actions_digest(empty),
         wall_s=wall,
         backbone_s=0.0,
-        clipped_actions=0,
+        out_of_bounds_actions=0,
     )

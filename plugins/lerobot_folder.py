@@ -27,7 +27,6 @@ ACTION_KEY = "action"
 PROPRIO_DIM = 8
 ACTION_DIM = 7
 FRAME_SHAPE = (3, 256, 256)  # what the env renders (channels first, as the policy's features are written)
-RESIZE_MODES = ("off", "bilinear", "area", "nearest")
 # A preprocessor step that turns the task text into tokens: the policy reads the instruction.
 TOKENIZER_STEPS = ("tokenizer_processor",)
 REQUIRED_FILES = ("config.json", "model.safetensors", "policy_preprocessor.json", "policy_postprocessor.json")
@@ -47,7 +46,7 @@ class FolderPlan:
     temporal_ensemble: bool = False
     image_shapes: dict[str, tuple[int, ...]] = field(default_factory=dict)  # policy image key -> (C, H, W)
     reads_instruction: bool = False
-    resize: str = "off"  # how frames reach a policy trained on another image size ("off": they must match)
+    resize: int = 0  # frames fed at resize x resize (area mean; 0: the native 256x256)
 
 
 def parse_rename(items: tuple[str, ...]) -> dict[str, str]:
@@ -69,7 +68,7 @@ def parse_rename(items: tuple[str, ...]) -> dict[str, str]:
     return out
 
 
-def inspect_folder(path: str, rename_items: tuple[str, ...], n_action_steps: int = 0, resize: str = "off") -> FolderPlan:
+def inspect_folder(path: str, rename_items: tuple[str, ...], n_action_steps: int = 0, resize: int = 0) -> FolderPlan:
     """Check a folder the way loading would fail, without loading it; raise `UsageError` naming the fix."""
     if not path:
         raise UsageError("backbone lerobot needs --backbone-opt path=DIR (a folder written by save_pretrained)")
@@ -141,17 +140,22 @@ def inspect_folder(path: str, rename_items: tuple[str, ...], n_action_steps: int
     )
 
 
-def _check_image_shape(key: str, shape: tuple[int, ...], resize: str, path: str) -> None:
-    """Frames are 3x256x256; a policy trained on other frames is refused unless a resize is asked for (and recorded)."""
-    if len(shape) != 3 or shape[0] != FRAME_SHAPE[0]:
-        raise UsageError(f"lerobot path={path}: the policy expects image {key} of shape {shape}; LIBERO renders "
-                         f"RGB frames {'x'.join(map(str, FRAME_SHAPE))}")
-    if shape != FRAME_SHAPE and resize == "off":
-        raise UsageError(
-            f"lerobot path={path}: the policy was trained on {key} frames of {'x'.join(map(str, shape))}, LIBERO "
-            f"renders {'x'.join(map(str, FRAME_SHAPE))}; add --backbone-opt resize=bilinear (or area, nearest) to "
-            "resize each frame as it was at training (recorded in the manifest)"
-        )
+def _check_image_shape(key: str, shape: tuple[int, ...], resize: int, path: str) -> None:
+    """Frames are 3x256x256 (or resize x resize when asked): a policy trained on other frames is refused in one line
+    naming the option that feeds it the frames it was trained on, when there is one."""
+    fed = FRAME_SHAPE if not resize else (FRAME_SHAPE[0], resize, resize)
+    if shape == fed:
+        return
+    size = "x".join(map(str, shape))
+    said = f"lerobot path={path}: the policy was trained on {key} frames of {size}, "
+    said += (f"LIBERO renders {'x'.join(map(str, FRAME_SHAPE))}" if not resize
+             else f"resize={resize} feeds {'x'.join(map(str, fed))}")
+    if len(shape) == 3 and shape[0] == FRAME_SHAPE[0] and shape[1] == shape[2] and FRAME_SHAPE[1] % shape[1] == 0:
+        said += (f"; add --backbone-opt resize={shape[1]} to feed {shape[1]}x{shape[1]} area-mean frames (as "
+                 f"`rcrm-harness demos --resize {shape[1]}` exports them; recorded in the manifest)")
+    else:
+        said += "; no resize the harness offers gives those frames (square RGB sizes that divide 256)"
+    raise UsageError(said)
 
 
 def _tokenizes(preprocessor: dict[str, Any]) -> bool:

@@ -27,13 +27,32 @@ from typing import Any
 import numpy as np
 
 from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
+from harness.errors import UsageError
+from harness.frames import check_resize, resize_frame
 from harness.params import param
 from harness.reach import camera_inputs
 from harness.rng import keyed_generator
-from plugins.checkpoint import check_device, missing_modules, resolve_device
-from plugins.lerobot_folder import FRAME_SHAPE, RESIZE_MODES, STATE_KEY, TASK_KEY, FolderPlan, inspect_folder
+from plugins.checkpoint import check_device, missing_modules, resolve_device, visible_gpus
+from plugins.lerobot_folder import FRAME_SHAPE, STATE_KEY, TASK_KEY, FolderPlan, inspect_folder
 
 INSTALL_HINT = "pip install 'rcrm-harness[lerobot]'"
+# Policy types whose inference draws noise (lerobot 0.4.4): diffusion (DDPM/DDIM from Gaussian noise), the
+# flow-matching policies (pi0, pi05, smolvla, groot, xvla, wall_x), VQ-BeT (multinomial over its codes), TD-MPC (MPPI
+# noise) and SAC (a sampled Gaussian actor). ACT is not among them: at inference its latent is the prior's zero vector.
+# pi0_fast decodes greedily unless its `temperature` is above 0.
+SAMPLING_TYPES = frozenset({"diffusion", "pi0", "pi05", "smolvla", "groot", "xvla", "wall_x", "vqbet", "tdmpc", "sac"})
+
+
+def samples_at_inference(config: Any) -> bool:
+    """Whether a policy of this config returns a fresh random sample from each computation of its chunk."""
+    if config.type == "pi0_fast":
+        return float(getattr(config, "temperature", 0.0) or 0.0) > 0
+    return config.type in SAMPLING_TYPES
+# Policy types whose chunk is a deterministic function of one observation (no noise drawn, no history): their
+# queries can share a forward pass. Diffusion and flow policies draw noise from torch's global generator (seeded per
+# episode, see reset), so one batch would mix the clients' draws; they are served one query at a time.
+BATCHABLE_TYPES = ("act",)
+BATCH_LIMIT = 16
 
 
 @dataclass(frozen=True)
@@ -45,9 +64,8 @@ class LeRobotParams:
         (), help="SOURCE:TARGET key renames, e.g. observation.images.image:observation.images.front (lerobot-eval --rename_map)"
     )
     query: str = param("auto", choices=("auto", "step"), help="auto: whole chunks where that is exact; step: one action per step")
-    resize: str = param("off", choices=RESIZE_MODES,
-                        help="frames for a policy trained on another image size: off (refuse a mismatch), or resize "
-                             "each 256x256 frame to the policy's size (bilinear antialiased, area, nearest; recorded)")
+    resize: int = param(0, lo=0, hi=256, help="feed frames resized to SIZE x SIZE (area mean, exactly as `rcrm-harness "
+                        "demos --resize SIZE` exported them); 0 = the native 256x256")
 
 
 class LeRobotPolicy(Backbone):
@@ -62,7 +80,15 @@ class LeRobotPolicy(Backbone):
         return missing_modules(("torch", "lerobot"), "lerobot")
 
     @classmethod
+    def gpu_count(cls, params) -> int:
+        return visible_gpus(params.device)
+
+    @classmethod
     def check_params(cls, params: LeRobotParams) -> None:
+        try:
+            check_resize(params.resize)
+        except ValueError as exc:
+            raise UsageError(f"lerobot {exc}") from None
         inspect_folder(params.path, params.rename, params.n_action_steps, params.resize)
         check_device(params.device)
 
@@ -103,6 +129,11 @@ class LeRobotPolicy(Backbone):
         self.torch = torch
         self.policy = policy
         self.n_action_steps = int(config.n_action_steps)
+        # A re-query in chunk mode recomputes the chunk (the queue was drained), so a sampling policy gives a fresh
+        # sample. In step mode a second select_action at one step would pop the policy's queue or push one
+        # observation twice into its history: there a re-query is answered with the loop's action instead.
+        self.stochastic = samples_at_inference(config) and not self.step_mode
+        self.max_batch = BATCH_LIMIT if self._batchable(config) else 1
         param0 = next(policy.parameters(), None)
         self._facts = {
             "policy_type": config.type,
@@ -112,6 +143,8 @@ class LeRobotPolicy(Backbone):
             "dtype": str(param0.dtype).replace("torch.", "") if param0 is not None else None,
             "parameters": int(sum(p.numel() for p in policy.parameters())),
             "query_mode": "step" if self.step_mode else "chunk",
+            "resize": self.params.resize or None,
+            "stochastic": self.stochastic,
             "n_action_steps": self.n_action_steps,
             "n_obs_steps": self.plan.n_obs_steps,
             "inputs": {key: camera for key, camera in self.plan.cameras.items()}
@@ -142,7 +175,7 @@ class LeRobotPolicy(Backbone):
 
     def _adaptation(self) -> dict[str, str] | None:
         """Which frames are resized to what, and how (None: every frame is fed as rendered)."""
-        resized = {key: f"{'x'.join(map(str, FRAME_SHAPE))} -> {'x'.join(map(str, shape))} ({self.params.resize})"
+        resized = {key: f"{'x'.join(map(str, FRAME_SHAPE))} -> {'x'.join(map(str, shape))} (area mean)"
                    for key, shape in self.plan.image_shapes.items() if shape != FRAME_SHAPE}
         return resized or None
 
@@ -167,23 +200,12 @@ class LeRobotPolicy(Backbone):
         torch = self.torch
         out: dict[str, Any] = {}
         for key, camera in self.plan.cameras.items():
-            image = torch.from_numpy(np.ascontiguousarray(obs.images[camera]))
-            out[key] = self._resized(key, image.permute(2, 0, 1).unsqueeze(0).contiguous().type(torch.float32) / 255)
+            image = torch.from_numpy(np.ascontiguousarray(resize_frame(obs.images[camera], self.params.resize)))
+            out[key] = image.permute(2, 0, 1).unsqueeze(0).contiguous().type(torch.float32) / 255
         if self.plan.uses_state:
             out[self._key(STATE_KEY)] = torch.from_numpy(np.asarray(obs.proprio, dtype=np.float32)).unsqueeze(0)
         out[TASK_KEY] = [self.instruction]
         return out
-
-    def _resized(self, key: str, image: Any) -> Any:
-        shape = self.plan.image_shapes.get(key, FRAME_SHAPE)
-        if tuple(image.shape[1:]) == shape:
-            return image
-        # Only reached with an explicit resize option: inspect_folder refuses a mismatch otherwise.
-        from torch.nn.functional import interpolate
-
-        mode = self.params.resize
-        extra = {"antialias": True, "align_corners": False} if mode == "bilinear" else {}
-        return interpolate(image, size=shape[1:], mode=mode, **extra)
 
     def act(self, obs: Observation) -> np.ndarray:
         batch = self.preprocessor(self.batch(obs))
@@ -196,4 +218,41 @@ class LeRobotPolicy(Backbone):
         return np.stack(actions)
 
     def describe(self) -> dict[str, Any]:
-        return dict(self._facts)
+        return dict(self._facts) | {"max_batch": self.max_batch}
+
+    # -- several clients of one loaded policy (rcrm-harness serve) ---------------------------------------------------
+    def _batchable(self, config: Any) -> bool:
+        return (config.type in BATCHABLE_TYPES and not self.step_mode
+                and getattr(config, "temporal_ensemble_coeff", None) is None)
+
+    def session(self) -> "LeRobotPolicy":
+        """A client's own policy object over the same modules: `policy.reset()` rebinds its action queues."""
+        import copy
+
+        other = copy.copy(self)
+        other.policy = copy.copy(self.policy)
+        if hasattr(self.policy, "temporal_ensembler"):
+            other.policy.temporal_ensembler = copy.deepcopy(self.policy.temporal_ensembler)
+        return other
+
+    def act_batch(self, sessions, observations) -> list[np.ndarray]:
+        """One `predict_action_chunk` over every client's preprocessed observation: what `select_action` computes
+        when its queue is empty, for each row (equal to a lone query up to float32 rounding of the batched kernels)."""
+        if self.max_batch == 1 or len(sessions) == 1:
+            return super().act_batch(sessions, observations)
+        torch = self.torch
+        singles = [s.preprocessor(s.batch(o)) for s, o in zip(sessions, observations)]
+        batch: dict[str, Any] = {}
+        for key, first in singles[0].items():
+            values = [b[key] for b in singles]
+            if isinstance(first, torch.Tensor):
+                batch[key] = torch.cat(values, dim=0)
+            elif isinstance(first, list):
+                batch[key] = [v for value in values for v in value]
+            else:
+                batch[key] = first
+        with torch.inference_mode():
+            chunk = self.policy.predict_action_chunk(batch)[:, : self.n_action_steps]
+            steps = [self.postprocessor(chunk[:, t]).detach().to("cpu", torch.float64).numpy()
+                     for t in range(chunk.shape[1])]
+        return [np.stack([step[i] for step in steps]) for i in range(len(sessions))]

@@ -127,8 +127,8 @@ def test_cuda_without_a_gpu_is_refused_before_anything_is_written(folders, tmp_p
 
     from harness.cli import main
 
-    if torch.cuda.is_available():  # a machine with a GPU accepts device=cuda; the check is for machines without
-        return
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU, so device=cuda is valid here; the refusal is for machines without one")
     out = tmp_path / "run"
     code = main(["--suite", "spatial", "--backbone", "lerobot", "--backbone-opt", f"path={folders['act']}",
                  "--backbone-opt", "device=cuda", "--tasks", "0", "--episodes", "1", "--out", str(out)])
@@ -149,32 +149,32 @@ def test_an_unloadable_folder_is_one_line_and_exit_2(tmp_path):
 
 
 def test_a_policy_trained_on_other_frames_is_refused_or_resized_on_request(folders, tmp_path, real_obs):
-    """A folder whose image features are 64x64 is not fed 256x256 frames without a word: one line and exit 2, or an
-    explicit resize that the manifest records and the batch carries."""
+    """A folder whose image features are 64x64 is not fed 256x256 frames without a word: one line and exit 2, or the
+    explicit area-mean resize that the manifest records and the batch carries; a resize to another size is refused."""
     args = ("run", "--suite", "spatial", "--tasks", "0", "--episodes", "1", "--backbone", "lerobot",
             "--backbone-opt", f"path={folders['act64']}", "--backbone-opt", "device=cpu", "--max-steps", "4",
             "--workers", "0", "--no-progress")
-    refused = run_cli(*args, "--out", str(tmp_path / "refused"))
-    lines = [line for line in refused.stderr.splitlines() if line.strip()]
-    assert refused.returncode == 2 and len(lines) == 1, refused.stderr
-    assert "trained on observation.images.image frames of 3x64x64, LIBERO renders 3x256x256" in lines[0]
-    assert "--backbone-opt resize=bilinear" in lines[0] and not (tmp_path / "refused").exists()
+    for extra, said in (((), "LIBERO renders 3x256x256"), (("--backbone-opt", "resize=128"), "resize=128 feeds 3x128x128")):
+        refused = run_cli(*args, *extra, "--out", str(tmp_path / "refused"))
+        lines = [line for line in refused.stderr.splitlines() if line.strip()]
+        assert refused.returncode == 2 and len(lines) == 1, refused.stderr
+        assert f"trained on observation.images.image frames of 3x64x64, {said}" in lines[0]
+        assert "add --backbone-opt resize=64 to feed 64x64 area-mean frames" in lines[0]
+        assert not (tmp_path / "refused").exists()
     out = tmp_path / "resized"
-    resized = run_cli(*args, "--backbone-opt", "resize=bilinear", "--out", str(out), env={"HF_HUB_OFFLINE": "1"})
+    resized = run_cli(*args, "--backbone-opt", "resize=64", "--out", str(out), env={"HF_HUB_OFFLINE": "1"})
     assert resized.returncode == 0, resized.stderr[-3000:]
     assert json.loads((out / "records.jsonl").read_text().splitlines()[0])["error"] is None
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["protocol"]["backbone_opts"]["resize"] == "bilinear"  # part of what a comparison must match
+    assert manifest["protocol"]["backbone_opts"]["resize"] == "64"  # part of what a comparison must match
     assert manifest["backbone"]["loaded"]["describe"]["image_adaptation"] == {
-        IMAGE: "3x256x256 -> 3x64x64 (bilinear)", WRIST: "3x256x256 -> 3x64x64 (bilinear)"}
-    backbone = loaded(folders["act64"], resize="area")
+        IMAGE: "3x256x256 -> 3x64x64 (area mean)", WRIST: "3x256x256 -> 3x64x64 (area mean)"}
+    backbone = loaded(folders["act64"], resize=64)
     backbone.reset("pick up the black bowl", CONTEXT)
     batch = backbone.batch(real_obs)
-    frame = torch.from_numpy(np.ascontiguousarray(real_obs.images["agentview"])).permute(2, 0, 1)[None].float() / 255
-    # area resampling of 256 -> 64 is the mean of each 4x4 block
-    expected = frame.reshape(1, 3, 64, 4, 64, 4).mean(dim=(3, 5))
-    assert batch[IMAGE].shape == (1, 3, 64, 64)
-    torch.testing.assert_close(batch[IMAGE], expected, atol=1e-6, rtol=0)
+    blocks = real_obs.images["agentview"].reshape(64, 4, 64, 4, 3).astype(np.float64).mean(axis=(1, 3))
+    expected = torch.from_numpy(np.floor(blocks + 0.5).astype(np.uint8)).permute(2, 0, 1)[None].float() / 255
+    assert batch[IMAGE].shape == (1, 3, 64, 64) and torch.equal(batch[IMAGE], expected)  # the mean of 4x4 blocks
     assert backbone.act(real_obs).shape == (20, 7)
     # what it reads, declared before it loads (ACT tokenises no instruction)
     assert LeRobotPolicy.reads(backbone.params) == {"camera:agentview", "camera:robot0_eye_in_hand", "proprio"}
@@ -259,6 +259,27 @@ def test_diffusion_with_history_steps_one_action_at_a_time_and_repeats(folders, 
     assert not np.array_equal(backbone.act(real_obs), runs[0][:1])  # another episode draws other noise
 
 
+def test_which_policies_resample_on_a_requery(folders, real_obs, tmp_path):
+    """Diffusion samples noise (a re-query is a fresh sample), ACT's inference latent is zero (the same chunk);
+    in step mode no policy re-samples (a second select_action would pop its queue)."""
+    from plugins.lerobot_policy import samples_at_inference
+
+    act = loaded(folders["act"], n_action_steps=10)
+    act.reset("pick up the black bowl", CONTEXT)
+    assert act.stochastic is False and act.describe()["stochastic"] is False
+    assert np.array_equal(act.act(real_obs), act.act(real_obs))
+    chunked = loaded(save_policy(tmp_path / "diffusion-1", "diffusion", n_obs_steps=1))
+    chunked.reset("pick up the black bowl", CONTEXT)
+    assert chunked.describe()["query_mode"] == "chunk" and chunked.stochastic is True
+    assert not np.allclose(chunked.act(real_obs), chunked.act(real_obs))  # new noise, same observation
+    assert loaded(folders["diffusion"]).stochastic is False  # n_obs_steps = 2: step mode
+    from types import SimpleNamespace
+
+    assert samples_at_inference(SimpleNamespace(type="pi0_fast", temperature=0.7))
+    assert not samples_at_inference(SimpleNamespace(type="pi0_fast", temperature=0.0))
+    assert samples_at_inference(SimpleNamespace(type="smolvla")) and not samples_at_inference(SimpleNamespace(type="act"))
+
+
 # -- real episodes through the CLI ----------------------------------------------------------------------------------
 @pytest.mark.parametrize(
     "kind, opts, steps, chunk, workers",
@@ -275,7 +296,7 @@ def test_a_policy_runs_a_real_libero_episode(folders, tmp_path, kind, opts, step
     assert result.returncode == 0, result.stderr[-3000:]
     record = json.loads((out / "records.jsonl").read_text().splitlines()[0])
     assert record["error"] is None and record["backbone"] == "lerobot" and record["steps"] == steps
-    assert record["policy_queries"] == steps // chunk and record["clipped_actions"] == 0
+    assert record["policy_queries"] == steps // chunk and record["out_of_bounds_actions"] == 0
     traj = np.load(out / record["trajectory"])
     executed = traj["executed"]
     assert executed.shape == (steps, 7) and np.all(np.abs(executed) <= 1) and np.abs(executed).max() > 0

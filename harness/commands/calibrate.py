@@ -1,12 +1,15 @@
 """`rcrm-harness calibrate`: run clean episodes and write RCRM-Guard's calibration file.
 
-    rcrm-harness calibrate --suite spatial --backbone scripted --init 40-49 --out results/calib-spatial.json
+    rcrm-harness calibrate --suite spatial --backbone scripted --init fresh:10 --out results/calib-spatial.json
 
 This is an ordinary `rcrm-harness run` (same runner, workers, records, manifest, resume) of the clean condition
 with the guard in its `record` variant, which scores every chunk and changes nothing; the guarded arm's reports
 hold the guard's inputs on every query, which become the calibration file. The unguarded arm runs beside it as an
 A/A check: a recording guard must leave every episode exactly as it was, and calibration refuses a run where it
-did not. Evaluate on other init states than the ones calibrated on (the default 40-49 leaves 0-39 for evaluation).
+did not. The default calibrates on fresh seeded placements (`--init fresh:10`: ten per task, sampled from the BDDL
+regions as LIBERO's reset does), which the official evaluation never uses, so every official init state stays an
+evaluation episode; `--init 40-49` calibrates on official states instead, and a run evaluating on those is warned
+and its pairs marked.
 """
 
 from __future__ import annotations
@@ -17,9 +20,10 @@ import json
 import sys
 from pathlib import Path
 
+from harness.commands.collection import add_collection_options, execute_run, forwarded_run_argv, out_to_resume
 from harness.errors import UsageError
 
-DEFAULT_INITS = "40-49"
+DEFAULT_INITS = "fresh:10"
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -29,27 +33,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--backbone", default="scripted", help="backbone name (default: scripted)")
     p.add_argument("--backbone-opt", action="append", default=[], metavar="KEY=VALUE", help="backbone option")
     p.add_argument("--tasks", help="task indices, e.g. 0,3,5-9 (default: all)")
-    p.add_argument("--init", default=DEFAULT_INITS, help=f"init-state indices (default {DEFAULT_INITS})")
+    p.add_argument("--init", default=DEFAULT_INITS,
+                   help=f"fresh:N[@SEED] fresh placements, or official init-state indices (default {DEFAULT_INITS})")
     p.add_argument("--guard-opt", action="append", default=[], metavar="KEY=VALUE",
                    help="guard options of the recording guard (e.g. gripper_dwell=8)")
-    p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
-    p.add_argument("--max-steps", type=int, default=None, metavar="N", help="override the suite's budget (default: the suite's)")
     p.add_argument("--out", help="calibration file (default: results/calibration-<suite>-<backbone>.json)")
-    p.add_argument("--run-dir", help="where the calibration run's records go (default: next to --out, .run)")
-    p.add_argument("--resume", nargs="?", const=True, default=None, metavar="OUT",
-                   help="continue an interrupted calibration, as run's --resume: --resume FILE, or --out FILE --resume "
-                        "(default: a new calibration; an existing --out is refused)")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count)")
-    p.add_argument("--episode-timeout", type=float, default=None, metavar="SECONDS",
-                   help="wall-clock limit per episode (default: no limit)")
-    p.add_argument("--plugin", action="append", default=[], metavar="MODULE", help="load a plugin module")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_collection_options(p)
     p.set_defaults(handler=main)
 
 
 def _run_argv(args: argparse.Namespace, run_dir: Path) -> list[str]:
     argv = ["run", "--suite", args.suite, "--backbone", args.backbone, "--init", args.init, "--stress", "none",
-            "--guard", "rcrm", "--guard-opt", "variant=record", "--seed", str(args.seed), "--out", str(run_dir)]
+            "--guard", "rcrm", "--guard-opt", "variant=record", "--out", str(run_dir), *forwarded_run_argv(args)]
     if args.tasks:
         argv += ["--tasks", args.tasks]
     for opt in args.backbone_opt:
@@ -58,33 +53,19 @@ def _run_argv(args: argparse.Namespace, run_dir: Path) -> list[str]:
         if opt.split("=", 1)[0].strip() == "variant":
             raise UsageError("--guard-opt variant: calibration always records with variant=record; drop it")
         argv += ["--guard-opt", opt]
-    if args.max_steps is not None:
-        argv += ["--max-steps", str(args.max_steps)]
-    if args.workers is not None:
-        argv += ["--workers", str(args.workers)]
-    if args.episode_timeout is not None:
-        argv += ["--episode-timeout", str(args.episode_timeout)]
-    for plugin in args.plugin:
-        argv += ["--plugin", plugin]
     return argv
 
 
 def main(args: argparse.Namespace) -> int:
-    from harness.cli import build_parser
-    from harness.commands.run import config_from_args
     from harness.guard.rcrm.calibration import collect
     from harness.records import read_records, write_text_atomic
     from harness.runner import final_records
-    from harness.session import execute
 
     if not args.suite:
         raise UsageError("--suite is required (e.g. --suite spatial)")
     from harness.session import check_writable_dir
 
-    resume_out = args.resume if isinstance(args.resume, str) else None
-    if resume_out and args.out and Path(resume_out).resolve() != Path(args.out).resolve():
-        raise UsageError(f"--resume {resume_out} and --out {args.out} name different files")
-    out = Path(resume_out or args.out or f"results/calibration-{args.suite}-{args.backbone}.json")
+    out = Path(out_to_resume(args) or f"results/calibration-{args.suite}-{args.backbone}.json")
     if out.suffix != ".json":
         raise UsageError(f"--out {out}: the calibration file must end in .json")
     if out.is_dir():
@@ -93,13 +74,8 @@ def main(args: argparse.Namespace) -> int:
     run_dir = Path(args.run_dir) if args.run_dir else out.with_suffix(".run")
     if out.exists() and not args.resume:
         raise UsageError(f"--out {out} exists: remove it, choose another --out, or add --resume")
-    argv = _run_argv(args, run_dir)
-    # Parse through the real `run` parser, so every run option keeps its own default and checks.
-    run_args = build_parser().parse_args(argv)
-    run_args.argv = argv
-    config, registry = config_from_args(run_args)
-    resume = bool(args.resume and run_dir.exists())
-    code = execute(argv, config, registry, run_dir, resume=resume, progress=not args.no_progress)
+    code, config, registry = execute_run(_run_argv(args, run_dir), run_dir, resume=args.resume,
+                                         progress=not args.no_progress)
     if code != 0:
         return code
     records = final_records(read_records(run_dir / "records.jsonl"))
@@ -119,6 +95,8 @@ def main(args: argparse.Namespace) -> int:
         "backbone_opts": dict(config.backbone_opts),
         "tasks": list(config.tasks),
         "inits": list(config.inits),
+        "init_source": config.init_source,
+        "init_seed": config.init_seed,
         "seed": config.seed,
         "max_steps": config.max_steps,
         "run_dir": str(run_dir),

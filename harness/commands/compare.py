@@ -35,10 +35,10 @@ from harness.stats import DEFAULT_MARGIN, holm, mcnemar_exact, non_inferiority, 
 
 CLEAN = "none"
 # What the comparison is about: these may differ, and the output says how.
-COMPARED_KEYS = ("backbone", "backbone_version", "backbone_opts", "guard", "guard_version", "guard_opts",
-                 "calibration")
-# Which pairs exist: a difference here only changes which pairs the runs share.
-SCOPE_KEYS = ("suite", "tasks", "inits", "seed", "stress")
+COMPARED_KEYS = ("backbone", "backbone_version", "backbone_opts", "backbone_facts", "guard", "guard_version",
+                 "guard_opts", "calibration")
+# Which pairs exist (the pair key holds them): a difference here only changes which pairs the runs share.
+SCOPE_KEYS = ("suite", "tasks", "inits", "init_source", "seed", "stress")
 # The stressor fields that decide a realisation (not where the class came from).
 STRESS_FIELDS = ("name", "version", "channel", "severity", "params")
 
@@ -177,7 +177,7 @@ def condition_differences(sid: str, a: list[dict[str, Any]], b: list[dict[str, A
 
 def _scope_reason(pa: dict[str, Any], pb: dict[str, Any]) -> str:
     """Why two runs share no pair key: a different suite or seed, or disjoint tasks, init states or conditions."""
-    diffs = [d for key in ("suite", "seed") for d in value_differences(key, pa.get(key), pb.get(key))]
+    diffs = [d for key in ("suite", "init_source", "seed") for d in value_differences(key, pa.get(key), pb.get(key))]
     for key in ("tasks", "inits", "stress"):
         xa, xb = list(pa.get(key) or []), list(pb.get(key) or [])
         if not set(xa) & set(xb):

@@ -8,8 +8,10 @@ from pathlib import Path
 
 from harness.config import RENDER_MODES, RunConfig, guard_name, parse_index_list, stress_conditions
 from harness.errors import UsageError
+from harness.init_source import is_fresh_spec, parse_fresh
 from harness.params import split_assignments
 from harness.registry import build_registry
+from harness.shared_model import MODEL_COPIES, plan_workers
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -18,7 +20,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tasks", help="task indices, e.g. 0,3,5-9 (default: all)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--episodes", type=int, help="init states 0..N-1 per task (default: all 50)")
-    g.add_argument("--init", help="init-state indices, e.g. 40-49 (default: all 50)")
+    g.add_argument("--init", help="init-state indices, e.g. 40-49 (default: all 50); or fresh:N[@SEED], N fresh "
+                   "seeded placements per task that the official evaluation never uses (see harness/init_source.py)")
     p.add_argument("--backbone", default="scripted", help="backbone name (default: scripted)")
     p.add_argument("--backbone-opt", action="append", metavar="KEY=VALUE",
                    help="backbone option (repeatable; default: none; `list --params` shows each)")
@@ -39,16 +42,24 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--resume", nargs="?", const=True, default=None, metavar="RUN_DIR",
                    help="continue the run in RUN_DIR (or in --out): skip episodes whose record exists (default: a "
                         "new run, into an empty --out)")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count; 0 = in-process)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count; with "
+                   "--model-copies per-worker and a GPU backbone, the visible GPUs; 0 = in-process)")
+    p.add_argument("--model-copies", choices=MODEL_COPIES, default="auto",
+                   help="shared: the workers share one served model per GPU; per-worker: each loads its own; "
+                   "auto (default): shared for a GPU backbone, per-worker otherwise")
     p.add_argument("--episode-timeout", type=float, default=None, metavar="SECONDS",
                    help="wall-clock limit per episode; one that runs longer is a timeout record (default: no limit)")
     p.add_argument("--retries", type=int, default=1, help="retries of an episode whose worker crashed (default 1)")
-    p.add_argument("--action-bounds", choices=("fail", "clip"), default="fail",
-                   help="an action outside [-1,1]: fail the episode (default) or clip it and count it")
+    p.add_argument("--action-bounds", choices=("pass", "fail"), default="pass",
+                   help="an action outside [-1,1]: hand it to robosuite, which clips it, and count it (default, as "
+                        "the official loop), or fail the episode (a departure)")
     p.add_argument("--render", choices=RENDER_MODES, default="on-demand",
                    help="render only what is read (default) or every step, as the official loop does")
     p.add_argument("--save-trajectories", action="store_true", help="write executed and proposed actions (.npz; default: off)")
     p.add_argument("--video", type=int, default=0, metavar="N", help="MP4s of the first N episodes per arm in each stress condition (default 0: none)")
+    p.add_argument("--demo-frames", type=int, default=None, metavar="SIZE",
+                   help="keep every step's frames (both cameras, SIZE x SIZE; 0 = native 256), state and executed "
+                        "action in RUN_DIR/demos/ (what `rcrm-harness demos` exports); renders every step (default: off)")
     p.add_argument("--plugin", action="append", default=[], metavar="MODULE",
                    help="load an unpackaged plugin module (no:NAME blocks one; default: installed plugins only)")
     p.add_argument("--executor", choices=("local", "ray"), default="local",
@@ -74,7 +85,13 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
     n_tasks = suite.task_count()
     tasks = parse_index_list(args.tasks, what="tasks", upper=n_tasks) if args.tasks else list(range(n_tasks))
     per_task = suite.init_states_per_task
-    if args.episodes is not None:
+    init_source, init_seed = "official", None
+    if is_fresh_spec(args.init):
+        if not suite.fresh_placements:
+            raise UsageError(f"--init {args.init}: suite {suite.name} cannot sample fresh placements; give indices")
+        count, init_seed = parse_fresh(args.init)
+        inits, init_source = list(range(count)), "fresh"
+    elif args.episodes is not None:
         if not 1 <= args.episodes <= per_task:
             raise UsageError(f"--episodes {args.episodes}: must be in 1..{per_task} (each task has {per_task} init states)")
         inits = list(range(args.episodes))
@@ -92,6 +109,13 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
         raise UsageError(f"--max-steps {args.max_steps}: must be >= 1")
     if args.video < 0:
         raise UsageError(f"--video {args.video}: must be >= 0")
+    if args.demo_frames is not None:
+        from harness.frames import check_resize
+
+        try:
+            check_resize(args.demo_frames)
+        except ValueError as exc:
+            raise UsageError(f"--demo-frames {args.demo_frames}: {str(exc).split(': ', 1)[1]}") from None
     if args.address and args.executor != "ray":
         raise UsageError("--address needs --executor ray")
     conditions = stress_conditions(
@@ -116,19 +140,23 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
         calibration=calibration_for(args.calibration, args.backbone, backbone_opts, suite_entry.name, guard,
                                     dict(guard_opts)),
         seed=args.seed,
-        workers=(os.cpu_count() or 1) if args.workers is None else args.workers,
+        workers=0 if args.workers is None else args.workers,  # settled by plan_workers below
         episode_timeout=args.episode_timeout,
         retries=args.retries,
         action_bounds=args.action_bounds,
         render=args.render,
         save_trajectories=args.save_trajectories,
         video=args.video,
+        demo_frames=args.demo_frames,
         plugins=tuple(args.plugin),
         executor=args.executor,
         address=args.address,
         max_steps=args.max_steps,
+        init_source=init_source,
+        init_seed=init_seed,
+        model_copies=args.model_copies,
     )
-    return config, registry
+    return plan_workers(config, registry, args.workers), registry
 
 
 def calibration_for(choice: str | None, backbone: str, backbone_opts: tuple, suite: str, guard: str | None,

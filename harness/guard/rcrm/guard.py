@@ -22,14 +22,16 @@ import numpy as np
 
 from harness.backbone import EpisodeContext, Observation
 from harness.guard.base import Guard, Requery
-from harness.guard.rcrm.calibration import Fitted, fit, read, risk_of_p
+from harness.guard.rcrm.calibration import Fitted, episodes_of, fit, read, risk_of_p
 from harness.guard.rcrm.centering import ContextCenter, context_key
 from harness.guard.rcrm.channels import RewardCenter
-from harness.guard.rcrm.audit import Candidate, Eval, brief, changed_rows, num, vec, vec_rows
+from harness.guard.rcrm.audit import Candidate, Eval, brief, change_log, changed_rows, num, vec, vec_rows
 from harness.guard.rcrm.features import RULES, History, Workspace, compute, phase_of
 from harness.guard.rcrm.mlp import load_model
 from harness.guard.rcrm.params import RcrmParams, switches
-from harness.guard.rcrm.repair import Budget, plan_fallback, project, vote
+from harness.guard.rcrm.repair import Budget, admissible, plan_fallback, project, vote
+from harness.guard.rcrm.search import Search, SearchBudget, run_search
+from harness.rng import keyed_generator
 
 TRACE_LIMIT = 64
 STEP_LIMIT = 400
@@ -52,6 +54,10 @@ class RcrmGuard(Guard):
         if calibration:
             read(calibration)
 
+    @classmethod
+    def calibration_episodes(cls, calibration_path: str) -> set[str]:
+        return episodes_of(read(calibration_path))
+
     def __init__(self, params: RcrmParams) -> None:
         super().__init__(params)
         self.sw = switches(params)
@@ -64,6 +70,33 @@ class RcrmGuard(Guard):
         self._reset_episode(None)
 
     # -- lifecycle -------------------------------------------------------------------------------------------------
+    @classmethod
+    def audit(cls, report: dict[str, Any], params: RcrmParams) -> list[str]:
+        """Every accepted chunk repair lowered rho by at least `risk_threshold` within C_max (per step and episode).
+
+        Read from the report's `repairs` log ([step, rho before, rho after, extra queries] of every accepted chunk
+        repair, kept whatever `log_limit` drops of the full decision records)."""
+        problems = []
+        repairs = report.get("repairs")
+        if repairs is None:
+            return ["the report has no repair log (a guard older than the audit): rerun to audit"]
+        for step, before, after, queries in repairs:
+            if after is None or before is None or before - after < params.risk_threshold - 1e-6:
+                problems.append(f"step {step}: rho {before} -> {after} lowers the risk by less than "
+                                f"risk_threshold {params.risk_threshold}")
+            if queries > params.max_queries_step:
+                problems.append(f"step {step}: {queries} extra queries > max_queries_step {params.max_queries_step}")
+        if int(report.get("extra_queries") or 0) > params.max_queries_episode:
+            problems.append(f"{report['extra_queries']} extra queries in the episode > max_queries_episode "
+                            f"{params.max_queries_episode}")
+        return problems
+
+    @property
+    def risk_source(self) -> str:
+        if self.center.neural is not None and self.sw.score:
+            return "failure predictor"
+        return "clean p-value" if self.fitted.calibrated else "rules"
+
     def load(self, calibration_path: str | None) -> None:
         self.center.neural = load_model(self.params.neural, "neural")
         self.center.value = load_model(self.params.value, "value")
@@ -76,6 +109,8 @@ class RcrmGuard(Guard):
     def _reset_episode(self, context: EpisodeContext | None) -> None:
         p = self.params
         self.task_id = context.task_id if context is not None else 0
+        self.episode_key = (context.suite, context.task_id, context.init_index, context.seed) if context else ()
+        self.evaluations = 0
         self.hist = History()
         self.cc = ContextCenter(self.fitted.priors, p.prior_count, enabled=self.sw.center)
         self.budget = Budget(p.max_queries_step, p.max_queries_episode, p.max_latency_s)
@@ -89,6 +124,7 @@ class RcrmGuard(Guard):
         self.by: dict[str, int] = {}
         self.steps: list[int] = []
         self.decisions: list[dict[str, Any]] = []
+        self.repairs: list[list[Any]] = []
         self.dropped = 0
         self.trace: list[dict[str, Any]] = []
         self.trace_dropped = 0
@@ -139,10 +175,12 @@ class RcrmGuard(Guard):
             "interventions_by": dict(sorted(self.by.items())),
             "kept_flagged": self.kept_flagged,
             "extra_queries": self.budget.used,
+            "reward_center_evaluations": self.evaluations,
             "budget_refused": self.budget.refused,
             "added_latency_s": round(self.latency, 4),
             "intervention_steps": self.steps[:STEP_LIMIT],
             "decisions": self.decisions,
+            "repairs": self.repairs,
             "decisions_dropped": self.dropped,
             "trace": self.trace,
             "trace_dropped": self.trace_dropped,
@@ -173,6 +211,7 @@ class RcrmGuard(Guard):
 
     def _evaluate(self, chunk: np.ndarray, proprio: np.ndarray, key: str) -> Eval:
         p = self.params
+        self.evaluations += 1
         f = compute(chunk, self.hist, proprio, self.workspace, p.gripper_min, self.fitted.dwell,
                     self.fitted.strict_switch)
         raw, channels = self.center.raw(f)
@@ -181,15 +220,17 @@ class RcrmGuard(Guard):
         centered = raw - mu
         hits = (f.rule > EPS) if self.sw.rule else np.zeros_like(f.rule, dtype=bool)
         hit_any = hits.any(axis=1)
+        # rho, the paper's risk: the failure predictor's calibrated probability when one is loaded (the chunk's
+        # worst action); without one, the clean calibration's p-value turned into a risk.
+        fp = self.center.failure_probability(f)
         if self.fitted.calibrated:
             assert self.fitted.chunk_ref is not None and self.fitted.action_ref is not None
             pv = self.fitted.chunk_ref.p_value(float(centered.min()))
-            risk = risk_of_p(pv, p.risk_decades)
+            risk = float(fp.max()) if fp is not None else risk_of_p(pv, p.risk_decades)
             action_p = np.array([self.fitted.action_ref.p_value(float(c)) for c in centered])
             flagged = pv <= p.false_alarm
         else:
             # Out of the box: no clean reference, so only hard rules (and a learned failure predictor) count.
-            fp = self.center.failure_probability(f)
             risk = float(fp.max()) if fp is not None else 0.0
             pv = 1.0 - risk
             action_p = 1.0 - fp if fp is not None else np.ones(len(raw))
@@ -241,11 +282,16 @@ class RcrmGuard(Guard):
         cands: list[Candidate] = []
         if sw.project and ev.rule_hits.any():
             pj = project(ev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, obs.proprio[:3])
-            cands.append(Candidate("project", self._evaluate(pj, obs.proprio, key), 0))
+            cands.append(self._candidate("project", pj, obs.proprio, key, 0))
         best = min(cands, key=Candidate.order) if cands else None
         queries = 0
         refused = False
-        if sw.vote and self._want_more(ev, best):
+        search_log = None
+        if p.repair != "vote" and self._want_more(ev, best):
+            queries, found, search_log = self._search(chunk, obs.proprio, key, step, requery)
+            cands += found
+            best = min(cands, key=Candidate.order) if cands else None
+        elif sw.vote and self._want_more(ev, best):
             samples = [np.asarray(chunk, dtype=np.float64)]
             while self._want_more(ev, best):
                 n = min(p.votes, self.budget.available(step))
@@ -258,19 +304,20 @@ class RcrmGuard(Guard):
                 self.budget.spend(step, n)
                 queries += n
                 for j in range(len(samples) - n, len(samples)):
-                    cands.append(Candidate(f"sample{j}", self._evaluate(samples[j], obs.proprio, key), queries))
-                voted = vote(samples)
-                vev = self._evaluate(voted, obs.proprio, key)
-                cands.append(Candidate(f"vote{len(samples)}", vev, queries))
+                    cands.append(self._candidate(f"sample{j}", samples[j], obs.proprio, key, queries))
+                voted = self._candidate(f"vote{len(samples)}", vote(samples), obs.proprio, key, queries)
+                cands.append(voted)
+                vev = voted.ev
                 if sw.project and vev.rule_hits.any():
                     pj = project(vev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, obs.proprio[:3])
-                    cands.append(Candidate(f"vote{len(samples)}+project", self._evaluate(pj, obs.proprio, key), queries))
+                    cands.append(self._candidate(f"vote{len(samples)}+project", pj, obs.proprio, key, queries))
                 best = min(cands, key=Candidate.order)
-        if sw.plan and self._want_more(ev, best) and queries == 0:
+        if sw.plan and p.repair == "vote" and self._want_more(ev, best) and queries == 0:
             base = best.ev if best is not None else ev
             planned = self._plan(base, obs.proprio, key)
             if planned is not None:
-                cands.append(Candidate(f"plan({best.name})" if best is not None else "plan", planned, queries))
+                cands.append(self._candidate(f"plan({best.name})" if best is not None else "plan", planned,
+                                             obs.proprio, key, queries))
         chosen = self._choose(ev, cands)
         accepted = chosen is not None
         out = chosen.ev.chunk if chosen is not None else chunk
@@ -280,7 +327,9 @@ class RcrmGuard(Guard):
             out = chunk
         if accepted:
             assert chosen is not None
-            self._intervened(step, chosen.name.split("+")[0].split("(")[0].rstrip("0123456789"), len(changed))
+            self._intervened(step, chosen.name.split("#")[0].split("+")[0].split("(")[0].rstrip("0123456789"),
+                             len(changed))
+            self.repairs.append([step, num(ev.risk, 6), num(chosen.ev.risk, 6), queries])
             why = (f"risk {ev.risk:.3f} -> {chosen.ev.risk:.3f} with {chosen.name} "
                    f"(reduction >= {p.risk_threshold}, {queries} extra queries)")
         else:
@@ -298,23 +347,53 @@ class RcrmGuard(Guard):
             "candidates": [{"name": c.name, "queries": c.queries, **brief(c.ev)} for c in cands],
             "chosen": chosen.name if chosen is not None else "received",
             "accepted": accepted,
+            "rho_before": num(ev.risk, 6),
+            "rho_after": num(chosen.ev.risk, 6) if chosen is not None else None,
+            "risk_source": self.risk_source,
             "why": why,
-            "changed": [{"i": i, "before": vec(chunk[i]), "after": vec(out[i])} for i in changed],
+            "changed": change_log(chunk, out, changed),
             "extra_queries": queries,
+            **({"search": search_log} if search_log else {}),
         })
         return out
 
-    def _plan(self, base: Eval, proprio: np.ndarray, key: str) -> Eval | None:
+    def _search(self, chunk: np.ndarray, proprio: np.ndarray, key: str, step: int,
+                requery: Requery) -> tuple[int, list[Candidate], dict[str, Any]]:
+        """A search repair (`repair=` other than vote) within the step's query budget and `max_evals` evaluations."""
+        p = self.params
+        safe = lambda c: admissible(c, self.hist.grip, p.gripper_min)  # noqa: E731
+
+        def score(c: np.ndarray) -> tuple[tuple[float, float], Eval]:
+            ev = self._evaluate(c, proprio, key)
+            return (round(ev.risk, 9), -float(np.mean(ev.centered))), ev
+
+        budget = SearchBudget(calls=self.budget.available(step), evals=p.max_evals)
+        search = Search(safe(chunk), requery, score, safe, budget,
+                        keyed_generator("rcrm-search", *self.episode_key, step))
+        run_search(p.repair, search)
+        if budget.spent_calls:
+            self.budget.spend(step, budget.spent_calls)
+        ranked = sorted(search.proposals, key=lambda pr: pr.score)[:3]
+        found = [Candidate(pr.name, pr.payload, budget.spent_calls) for pr in ranked]  # type: ignore[arg-type]
+        log = {"strategy": p.repair, "backbone_calls": budget.spent_calls, "evaluations": budget.spent_evals,
+               "budget": {"calls": budget.calls, "evals": budget.evals}}
+        return budget.spent_calls, found, log
+
+    def _candidate(self, name: str, chunk: np.ndarray, proprio: np.ndarray, key: str, queries: int) -> Candidate:
+        """A repair's proposal, made admissible (finite, inside the bounds, a valid gripper command), then scored."""
+        safe = admissible(chunk, self.hist.grip, self.params.gripper_min)
+        return Candidate(name, self._evaluate(safe, proprio, key), queries)
+
+    def _plan(self, base: Eval, proprio: np.ndarray, key: str) -> np.ndarray | None:
         """Fall back to the consistent part of a chunk: its suspicious actions replaced by the median of the rest."""
         p = self.params
         planned = plan_fallback(base.feats, base.suspicious)
         if planned is None:
             return None
-        pev = self._evaluate(planned, proprio, key)
+        pev = self._evaluate(admissible(planned, self.hist.grip, p.gripper_min), proprio, key)
         if self.sw.project and pev.rule_hits.any():
-            pj = project(pev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, proprio[:3])
-            pev = self._evaluate(pj, proprio, key)
-        return pev
+            return project(pev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, proprio[:3])
+        return pev.chunk
 
     def _want_more(self, ev: Eval, best: Candidate | None) -> bool:
         """Another repair step while no candidate looks clean (the budget bounds how many)."""
@@ -338,7 +417,8 @@ class RcrmGuard(Guard):
         hits = f.rule[0] > EPS
         if not hits.any():
             return action
-        fixed = project(f, self.hist, self.workspace, p.gripper_min, 0, obs.proprio[:3])[0]
+        fixed = admissible(project(f, self.hist, self.workspace, p.gripper_min, 0, obs.proprio[:3]), self.hist.grip,
+                           p.gripper_min)[0]
         step = int(obs.step)
         self._intervened(step, "action", 1)
         self._log({
@@ -368,7 +448,7 @@ class RcrmGuard(Guard):
             return chunk
         self._intervened(step, "clip", len(changed))
         self._log({"step": step, "kind": "chunk", "chosen": "clip", "accepted": True, "why": "clip-only projection",
-                   "changed": [{"i": i, "before": vec(chunk[i]), "after": vec(a[i])} for i in changed],
+                   "changed": change_log(chunk, a, changed),
                    "extra_queries": 0})
         return a
 
@@ -380,12 +460,12 @@ class RcrmGuard(Guard):
             return chunk
         samples = [np.asarray(chunk, dtype=np.float64)] + [np.asarray(requery(), dtype=np.float64) for _ in range(n)]
         self.budget.spend(step, n)
-        out = vote(samples)
+        out = admissible(vote(samples), self.hist.grip, self.params.gripper_min)
         changed = changed_rows(chunk, out)
         if not changed:
             return chunk
         self._intervened(step, "vote", len(changed))
         self._log({"step": step, "kind": "chunk", "chosen": f"vote{len(samples)}", "accepted": True,
                    "why": "requery-only: vote over every query", "extra_queries": n,
-                   "changed": [{"i": i, "before": vec(chunk[i]), "after": vec(out[i])} for i in changed]})
+                   "changed": change_log(chunk, out, changed)})
         return out
