@@ -10,6 +10,7 @@ import contextlib
 import dataclasses
 import datetime as dt
 import json
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -21,6 +22,7 @@ from harness.errors import UsageError
 from harness.gl import ensure_gl
 from harness.manifest import build_manifest, protocol_differences
 from harness.progress import Progress
+from harness.reach import DOES_NOT_REACH, condition_reach, warning_lines
 from harness.records import EpisodeRecord, RecordError, read_records, write_json_atomic
 from harness.registry import Registry
 from harness.shared_model import SharedModel, gpu_count, start_shared_model, uses_shared_model
@@ -53,8 +55,32 @@ def check_backbone(resolved: Resolved) -> None:
             gcheck(resolved.guard_params, resolved.config.calibration)
 
 
+def check_writable_dir(path: Path, flag: str = "--out", given: Path | None = None) -> None:
+    """One line naming the fix when `path` cannot be (or become) a directory this process writes in (`given`: what
+    the user typed, when `path` is derived from it, e.g. a file's folder)."""
+    given = path if given is None else given
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{flag} {given}: {path} is a file, not a directory; choose another {flag}")
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise UsageError(f"{flag} {given}: {existing} is a file, so no directory can be made under it; "
+                         f"choose another {flag}")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise UsageError(f"{flag} {given}: {existing} is not writable; choose another {flag}")
+
+
+def make_dir(path: Path, flag: str = "--out") -> None:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # a read-only file system, a quota: what os.access cannot foresee
+        raise UsageError(f"{flag} {path}: cannot create it ({exc.strerror or exc}); choose another {flag}") from None
+
+
 def prepare_run_dir(out: Path, resume: bool, manifest: dict[str, Any]) -> list[EpisodeRecord]:
     """Create or reopen a run directory; returns the records already there (resume)."""
+    check_writable_dir(out)
     manifest_path = out / "manifest.json"
     if out.exists() and any(out.iterdir()):
         if not resume:
@@ -121,6 +147,8 @@ def execute(
     run_id = run_dir.name
     manifest = build_manifest(argv, run_id, config, resolved, registry)
     manifest["config"]["conditions_full"] = [list(c.stressors) for c in config.conditions]
+    reach = condition_reach(resolved)
+    manifest["reach"] = reach
     ensure_gl()
     existing = prepare_run_dir(run_dir, resume, manifest)
     shared = None
@@ -131,7 +159,7 @@ def execute(
     if resume and existing:
         run_id = existing[0].run_id
         manifest["run_id"] = run_id
-    run_dir.mkdir(parents=True, exist_ok=True)
+    make_dir(run_dir)
     if not (run_dir / "manifest.json").exists():
         write_json_atomic(run_dir / "manifest.json", manifest)
     todo = pending(config, existing)
@@ -143,6 +171,8 @@ def execute(
         f"-> {run_dir}",
         file=sys.stderr,
     )
+    for line in warning_lines(reach):
+        print(line, file=sys.stderr)
     if config.guard == "rcrm":
         print(f"rcrm-harness: RCRM-Guard calibration: {calibration_label(config.calibration)}", file=sys.stderr)
     warn_calibration_overlap(resolved, suite.name)
@@ -199,9 +229,11 @@ def print_summary(summary: dict[str, Any], run_dir: Path) -> None:
         parts = []
         for arm, c in entry["arms"].items():
             parts.append(f"{arm} {c['successes']}/{c['episodes']}" + (f" ({c['errors']} errors)" if c["errors"] else ""))
-        line = f"stress {stress_id}: " + ", ".join(parts)
+        reach = entry.get("reach", {}).get("status")
+        marked = f" ({reach} this backbone)" if reach == DOES_NOT_REACH else ""
+        line = f"stress {stress_id}{marked}: " + ", ".join(parts)
         if "paired" in entry and entry["paired"]["difference"] is not None:
-            line += f", paired difference {entry['paired']['difference']:+.3f}"
+            line += f", paired difference (guarded - unguarded) {100 * entry['paired']['difference']:+.1f} pp"
         print(line, file=sys.stderr)
     print(f"records: {run_dir / 'records.jsonl'}", file=sys.stderr)
 

@@ -30,9 +30,10 @@ from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
 from harness.errors import UsageError
 from harness.frames import check_resize, resize_frame
 from harness.params import param
+from harness.reach import camera_inputs
 from harness.rng import keyed_generator
 from plugins.checkpoint import check_device, missing_modules, resolve_device, visible_gpus
-from plugins.lerobot_folder import STATE_KEY, TASK_KEY, FolderPlan, inspect_folder
+from plugins.lerobot_folder import FRAME_SHAPE, STATE_KEY, TASK_KEY, FolderPlan, inspect_folder
 
 INSTALL_HINT = "pip install 'rcrm-harness[lerobot]'"
 # Policy types whose inference draws noise (lerobot 0.4.4): diffusion (DDPM/DDIM from Gaussian noise), the
@@ -84,16 +85,22 @@ class LeRobotPolicy(Backbone):
 
     @classmethod
     def check_params(cls, params: LeRobotParams) -> None:
-        inspect_folder(params.path, params.rename, params.n_action_steps)
-        check_device(params.device)
         try:
             check_resize(params.resize)
         except ValueError as exc:
             raise UsageError(f"lerobot {exc}") from None
+        inspect_folder(params.path, params.rename, params.n_action_steps, params.resize)
+        check_device(params.device)
+
+    @classmethod
+    def reads(cls, params: LeRobotParams) -> frozenset[str]:
+        plan = inspect_folder(params.path, params.rename, params.n_action_steps, params.resize)
+        return (camera_inputs(plan.cameras.values()) | ({"proprio"} if plan.uses_state else set())
+                | ({"instruction"} if plan.reads_instruction else set()))
 
     def __init__(self, params: LeRobotParams) -> None:
         super().__init__(params)
-        self.plan: FolderPlan = inspect_folder(params.path, params.rename, params.n_action_steps)
+        self.plan: FolderPlan = inspect_folder(params.path, params.rename, params.n_action_steps, params.resize)
         self.step_mode = params.query == "step" or self.plan.n_obs_steps > 1 or self.plan.temporal_ensemble
         self._facts: dict[str, Any] = {}
 
@@ -143,6 +150,7 @@ class LeRobotPolicy(Backbone):
             "inputs": {key: camera for key, camera in self.plan.cameras.items()}
             | ({self._key(STATE_KEY): "proprio (8-D)"} if self.plan.uses_state else {}),
             "rename": self.plan.rename,
+            "image_adaptation": self._adaptation(),
             "processor_overrides": overrides,
             "versions": versions("lerobot", "torch", "torchvision", "transformers", "diffusers", "numpy"),
             "load_s": round(time.perf_counter() - started, 2),
@@ -164,6 +172,12 @@ class LeRobotPolicy(Backbone):
         if "rename_observations_processor" in names:
             overrides["rename_observations_processor"] = {"rename_map": {}}
         return overrides
+
+    def _adaptation(self) -> dict[str, str] | None:
+        """Which frames are resized to what, and how (None: every frame is fed as rendered)."""
+        resized = {key: f"{'x'.join(map(str, FRAME_SHAPE))} -> {'x'.join(map(str, shape))} (area mean)"
+                   for key, shape in self.plan.image_shapes.items() if shape != FRAME_SHAPE}
+        return resized or None
 
     def _key(self, key: str) -> str:
         return self.plan.rename.get(key, key)

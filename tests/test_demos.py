@@ -125,7 +125,7 @@ def test_resize_at_export_equals_resize_at_evaluation(spatial_suite, tmp_path):
 def _tiny_act(tmp_path: Path) -> Path:
     from tests.test_backbone_lerobot import save_policy
 
-    return save_policy(tmp_path / "act", "act")
+    return save_policy(tmp_path / "act", "act", size=SIZE)  # trained on SIZE x SIZE frames, as it is fed
 
 
 def test_resize_is_area_mean_and_refuses_what_does_not_divide():

@@ -20,7 +20,7 @@ import json
 import sys
 from pathlib import Path
 
-from harness.commands.collection import add_collection_options, execute_run, forwarded_run_argv
+from harness.commands.collection import add_collection_options, execute_run, forwarded_run_argv, out_to_resume
 from harness.errors import UsageError
 
 DEFAULT_INITS = "fresh:10"
@@ -29,7 +29,7 @@ DEFAULT_INITS = "fresh:10"
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("calibrate", help="write RCRM-Guard's calibration file from clean episodes",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--suite", required=False, help="suite name or alias (e.g. spatial)")
+    p.add_argument("--suite", required=False, help="suite name or alias, required (e.g. spatial)")
     p.add_argument("--backbone", default="scripted", help="backbone name (default: scripted)")
     p.add_argument("--backbone-opt", action="append", default=[], metavar="KEY=VALUE", help="backbone option")
     p.add_argument("--tasks", help="task indices, e.g. 0,3,5-9 (default: all)")
@@ -63,9 +63,14 @@ def main(args: argparse.Namespace) -> int:
 
     if not args.suite:
         raise UsageError("--suite is required (e.g. --suite spatial)")
-    out = Path(args.out or f"results/calibration-{args.suite}-{args.backbone}.json")
+    from harness.session import check_writable_dir
+
+    out = Path(out_to_resume(args) or f"results/calibration-{args.suite}-{args.backbone}.json")
     if out.suffix != ".json":
         raise UsageError(f"--out {out}: the calibration file must end in .json")
+    if out.is_dir():
+        raise UsageError(f"--out {out}: that is a directory; name the calibration file, e.g. {out / 'calibration.json'}")
+    check_writable_dir(out.parent, "--out", given=out)
     run_dir = Path(args.run_dir) if args.run_dir else out.with_suffix(".run")
     if out.exists() and not args.resume:
         raise UsageError(f"--out {out} exists: remove it, choose another --out, or add --resume")

@@ -16,7 +16,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from harness.commands.collection import add_collection_options, execute_run, forwarded_run_argv
+from harness.commands.collection import add_collection_options, execute_run, forwarded_run_argv, out_to_resume
 from harness.errors import UsageError
 
 DEFAULT_INIT = "fresh:50"
@@ -62,7 +62,7 @@ def main(args: argparse.Namespace) -> int:
 
     if not args.suite:
         raise UsageError("--suite is required (e.g. --suite spatial)")
-    if not args.out:
+    if not out_to_resume(args):
         raise UsageError("--out is required: the dataset folder to write (e.g. --out demos/spatial-t0)")
     out = Path(args.out)
     run_dir = Path(args.run_dir) if args.run_dir else out.with_name(out.name + ".run")
