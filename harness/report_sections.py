@@ -35,8 +35,17 @@ if TYPE_CHECKING:
 ARMS = ("unguarded", "guarded")
 
 
-def condition_label(stress_id: str) -> str:
-    return "clean (no stress)" if stress_id == "none" else stress_id
+UNREACHED = "does not reach this backbone"
+
+
+def condition_label(stress_id: str, entry: dict[str, Any] | None = None) -> str:
+    """The condition's name as a reader sees it, marked when its stress cannot reach the backbone (clean episodes
+    under a stress label)."""
+    if stress_id == "none":
+        return "clean (no stress)"
+    if entry is not None and (entry.get("reach") or {}).get("status") == "does not reach":
+        return f"{stress_id} ({UNREACHED})"
+    return stress_id
 
 
 def forest_row(label: str, entry: dict[str, Any], p_adj: float | None) -> plots.ForestRow:
@@ -118,22 +127,22 @@ def paired_sections(report: Report, run: RunData, h: int, margin: float, p_holm:
     for sid, e in paired:
         p = e["paired"]
         if p.get("error"):
-            rows.append([condition_label(sid), _sev(e), str(p["pairs"])] + ["-"] * 8 + ["error: " + p["error"]])
+            rows.append([condition_label(sid, e), _sev(e), str(p["pairs"])] + ["-"] * 8 + ["error: " + p["error"]])
             continue
         b, mc = p["bootstrap"], p["mcnemar"]
         shown = p.get("interval") or {"interval": b["interval"], "method": b["interval_method"], "reason": None}
         resamples = f"{b['n_resamples']:,}"
         adj = p_holm.get((run.run_id, sid))
         if shown.get("reason"):
-            notes.append(f"{condition_label(sid)}: {shown['method']} interval, because {shown['reason']}.")
+            notes.append(f"{condition_label(sid, e)}: {shown['method']} interval, because {shown['reason']}.")
         rows.append([
-            condition_label(sid), _sev(e), str(p["pairs"]),
+            condition_label(sid, e), _sev(e), str(p["pairs"]),
             pct(e["arms"]["unguarded"]["success_rate"]), pct(e["arms"]["guarded"]["success_rate"]),
             pp(b["difference"]), interval(*shown["interval"], signed=True), shown["method"],
             interval(*b["percentile"], signed=True) if b["method"] == "bootstrap" else "-",
             pvalue(mc["p_two_sided"]), pvalue(mc["p_guarded_better"]), pvalue(adj),
         ])
-        forest.append(forest_row(condition_label(sid), e, adj))
+        forest.append(forest_row(condition_label(sid, e), e, adj))
     report.add(Table(["condition", "severity", "pairs", "unguarded", "guarded", "difference", "95% interval (pp)",
                       "interval", "95% bootstrap percentile (pp)", "McNemar p", "p (guarded better)", "Holm p"], rows,
                      f"Intervals: BCa bootstrap ({resamples} resamples of init states within each task, both arms with "
@@ -150,8 +159,8 @@ def paired_sections(report: Report, run: RunData, h: int, margin: float, p_holm:
     rows, task_rows = [], []
     for sid, e in paired:
         p = e["paired"]
-        rows.append([condition_label(sid), "all"] + _table_counts(p))
-        task_rows += [[condition_label(sid), f"task {t}"] + _table_counts(d) for t, d in (p.get("per_task") or {}).items()]
+        rows.append([condition_label(sid, e), "all"] + _table_counts(p))
+        task_rows += [[condition_label(sid, e), f"task {t}"] + _table_counts(d) for t, d in (p.get("per_task") or {}).items()]
     report.add(Table(headers, rows, "Only the discordant pairs (guarded only, unguarded only) carry information "
                                     "about the difference; McNemar tests whether they split evenly."))
     if task_rows:
@@ -170,14 +179,14 @@ def task_sections(report: Report, run: RunData, h: int) -> None:
             name = next(e["arms"][a]["per_task"][t]["task_name"] for a in arms if t in e["arms"][a]["per_task"])
             rows.append([t, name] + [rate_cell(e["arms"][a]["per_task"].get(t)) for a in arms])
         rows.append(["all", ""] + [rate_cell(e["arms"][a]) for a in arms])
-        task_tables += [Heading(h + 1, condition_label(sid)),
+        task_tables += [Heading(h + 1, condition_label(sid, e)),
                         Table(["task", "name"] + [f"{a} (95% Wilson)" for a in arms], rows)]
         series = {a: [plots.RatePoint(i, c["success_rate"], *c["wilson"])
                       for i, t in enumerate(tasks) if (c := e["arms"][a]["per_task"].get(t)) and c["episodes"]]
                   for a in arms}
         task_plots.append(Image(f"tasks-{slug(run.run_id)}-{slug(sid)}",
-                                plots.task_success_plot(series, tasks, condition_label(sid)),
-                                f"success per task, {condition_label(sid)}"))
+                                plots.task_success_plot(series, tasks, condition_label(sid, e)),
+                                f"success per task, {condition_label(sid, e)}"))
     report.add(Grid(task_plots), Details("Success per task: tables (k/n, rate, 95% Wilson interval)", task_tables))
 
 
@@ -293,7 +302,7 @@ def manifest_sections(report: Report, run: RunData, h: int) -> None:
     if m.get("stress"):
         report.add(Heading(h + 1, "Stress conditions"),
                    Table(["stress condition", "stressors (name, version, severity, parameters)"],
-                         [[sid, _short(desc)] for sid, desc in m["stress"].items()]))
+                         [[sid, json.dumps(desc, sort_keys=True)] for sid, desc in m["stress"].items()]))
 
 
 def overview(run: RunData) -> str:
@@ -319,6 +328,11 @@ def warnings(run: RunData) -> list[str]:
     for sid, e in run.summary["conditions"].items():
         if e.get("paired", {}).get("error"):
             out.append(f"{sid}: {e['paired']['error']}")
+    unreached = [sid for sid, e in run.summary["conditions"].items()
+                 if (e.get("reach") or {}).get("status") == "does not reach"]
+    if unreached:
+        out.append(f"{', '.join(unreached)}: the stress {UNREACHED} (it changes an input the backbone does not read), "
+                   "so these are clean episodes under a stress label.")
     if any(r.privileged for r in run.records):
         out.append("Some episodes are privileged: the backbone or guard read simulator state a real robot lacks.")
     return out

@@ -87,3 +87,19 @@ def test_real_run_check_and_compare(reported):
     proc = run_cli("compare", str(reported), str(reported))
     assert proc.returncode == 0, proc.stderr
     assert "A/A: the unguarded arms differ in 0 of 1 pairs' success and 0 pairs' executed actions" in proc.stdout
+
+
+def test_a_stress_that_cannot_reach_the_backbone_is_marked_in_the_report(tmp_path):
+    """obs-noise on the scripted expert (which reads no camera): clean episodes under a stress label, said so."""
+    out = tmp_path / "blind"
+    proc = run_cli("--suite", "spatial", "--tasks", "0", "--init", "0", "--stress", "obs-noise", "--guard", "on",
+                   "--max-steps", "8", "--workers", "0", "--no-progress", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert run_cli("report", str(out)).returncode == 0
+    md = (out / "report.md").read_text()
+    assert "obs-noise@3 (does not reach this backbone)" in md
+    assert "the stress does not reach this backbone" in md
+    # the resolved stress parameters are printed in full, never cut
+    manifest = json.loads((out / "manifest.json").read_text())
+    for desc in manifest["stress"].values():
+        assert json.dumps(desc, sort_keys=True) in md
