@@ -58,6 +58,19 @@ def compute_counts(records: list[dict[str, Any]]) -> dict[str, float]:
     return out
 
 
+def interval(paired: dict[str, Any], records: list[dict[str, Any]]) -> str:
+    """The BCa interval, or why there is none: with one pair per task the task-stratified bootstrap resamples each
+    task's only pair, so its interval collapses onto the point estimate and says nothing."""
+    per_task: dict[int, int] = {}
+    for r in records:
+        if r["arm"] == "guarded":
+            per_task[r["task_id"]] = per_task.get(r["task_id"], 0) + 1
+    if per_task and max(per_task.values()) == 1:
+        return "(no interval: 1 pair per task)"
+    b = paired["bootstrap"]
+    return f"[{100 * b['bca'][0]:+.0f}, {100 * b['bca'][1]:+.0f}]"
+
+
 def paired_row(label: str, summary: dict[str, Any], records: list[dict[str, Any]]) -> str:
     c = condition(summary)
     p = c["paired"]
@@ -66,16 +79,16 @@ def paired_row(label: str, summary: dict[str, Any], records: list[dict[str, Any]
     k = compute_counts(records)
     wall = c["arms"]["guarded"]["wall_s_mean"] - c["arms"]["unguarded"]["wall_s_mean"]
     return (f"| {label} | {rate(c['arms']['unguarded'])} | {rate(c['arms']['guarded'])} | "
-            f"{100 * p['difference']:+.0f} [{100 * b['bca'][0]:+.0f}, {100 * b['bca'][1]:+.0f}] | "
+            f"{100 * p['difference']:+.0f} {interval(p, records)} | "
             f"{m['guarded_only']} / {m['unguarded_only']} | {m['p_two_sided']:.2g} | "
             f"{g['interventions']:.0f} / {g['reviewed']:.0f} ({g['flagged']:.0f} flagged) | "
-            f"{k['guarded_calls'] - k['unguarded_calls']:+.1f} | {k['guarded_redraws']:.1f} | "
+            f"{k['unguarded_calls']:.1f} / {k['guarded_calls']:.1f} | {k['guarded_redraws']:.1f} | "
             f"{k['unguarded_oob']:.0f} / {k['guarded_oob']:.0f} | "
             f"{g['latency_per_episode']:.2f} | {wall:+.2f} |")
 
 
 HEADER = ("| condition | unguarded | guarded | difference, pp [95% BCa] | guarded only / unguarded only | "
-          "McNemar p (exact, two-sided) | interventions / reviewed chunks | backbone calls / episode vs unguarded | "
+          "McNemar p (exact, two-sided) | interventions / reviewed chunks | backbone calls / episode, unguarded / guarded | "
           "channel re-draws / episode | out-of-bounds actions, unguarded / guarded | "
           "guard time s / episode | wall s / episode vs unguarded |\n"
           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
@@ -86,6 +99,8 @@ def inits_of(run: Path) -> str:
     if not (run / "manifest.json").exists():
         return "?"
     inits = json.loads((run / "manifest.json").read_text())["config"]["inits"]
+    if len(inits) == 1:
+        return str(inits[0])
     return f"{inits[0]}-{inits[-1]}" if inits == list(range(inits[0], inits[-1] + 1)) else ",".join(map(str, inits))
 
 
