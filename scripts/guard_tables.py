@@ -19,7 +19,13 @@ OTHER = ("obs-noise", "proprio-noise", "lang-paraphrase")
 def load(run: Path) -> tuple[dict[str, Any], list[dict[str, Any]]] | None:
     if not (run / "summary.json").exists():
         return None
-    summary = json.loads((run / "summary.json").read_text())
+    # Recomputed from the records with the current statistics (a summary.json written by an older harness may lack
+    # keys, e.g. the shown interval); the same function `rcrm-harness report` uses.
+    from harness.records import read_records
+    from harness.runner import final_records
+    from harness.summary import summarize
+
+    summary = summarize(final_records(read_records(run / "records.jsonl")))
     records = [json.loads(line) for line in (run / "records.jsonl").read_text().splitlines() if line.strip()]
     return summary, records
 
@@ -70,13 +76,13 @@ def paired_row(label: str, summary: dict[str, Any], records: list[dict[str, Any]
             f"{100 * p['difference']:+.0f} [{100 * lo:+.0f}, {100 * hi:+.0f}] ({p['interval']['method']}) | "
             f"{m['guarded_only']} / {m['unguarded_only']} | {m['p_two_sided']:.2g} | "
             f"{g['interventions']:.0f} / {g['reviewed']:.0f} ({g['flagged']:.0f} flagged) | "
-            f"{k['guarded_calls'] - k['unguarded_calls']:+.1f} | {k['guarded_redraws']:.1f} | "
+            f"{k['unguarded_calls']:.1f} / {k['guarded_calls']:.1f} | {k['guarded_redraws']:.1f} | "
             f"{k['unguarded_oob']:.0f} / {k['guarded_oob']:.0f} | "
             f"{g['latency_per_episode']:.2f} | {wall:+.2f} |")
 
 
 HEADER = ("| condition | unguarded | guarded | difference, pp [95% interval] | guarded only / unguarded only | "
-          "McNemar p (exact, two-sided) | interventions / reviewed chunks | backbone calls / episode vs unguarded | "
+          "McNemar p (exact, two-sided) | interventions / reviewed chunks | backbone calls / episode, unguarded / guarded | "
           "channel re-draws / episode | out-of-bounds actions, unguarded / guarded | "
           "guard time s / episode | wall s / episode vs unguarded |\n"
           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
@@ -87,6 +93,8 @@ def inits_of(run: Path) -> str:
     if not (run / "manifest.json").exists():
         return "?"
     inits = json.loads((run / "manifest.json").read_text())["config"]["inits"]
+    if len(inits) == 1:
+        return str(inits[0])
     return f"{inits[0]}-{inits[-1]}" if inits == list(range(inits[0], inits[-1] + 1)) else ",".join(map(str, inits))
 
 
