@@ -16,11 +16,11 @@ import numpy as np
 from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
 from harness.params import param
 from plugins.scripted.control import GRIPPER_OPEN, Target, chunk, yaw_of
-from plugins.scripted.goals import Subgoal, parse_goal
-from plugins.scripted.pickplace import PickPlace, Status
+from plugins.scripted.goals import SUPPORTED, Subgoal, parse_goal
+from plugins.scripted.order import current_goal
 from plugins.scripted.scene import Scene
-
-SUPPORTED = ("on", "in")
+from plugins.scripted.skills import Skill, skill_for
+from plugins.scripted.status import Status
 
 
 @dataclass(frozen=True)
@@ -36,7 +36,7 @@ class Scripted(Backbone):
 
     def __init__(self, params: Any = None) -> None:
         super().__init__(params if params is not None else ScriptedParams())
-        self._skills: dict[Subgoal, PickPlace] = {}
+        self._skills: dict[Subgoal, Skill] = {}
         self._scene: Scene | None = None
         self._env_id: int | None = None
         self.last_status: Status | None = None
@@ -65,24 +65,22 @@ class Scripted(Backbone):
         if view.env is None:
             raise RuntimeError("scripted: the privileged view carries no simulator env")
         scene = self._scene_for(view.env)
-        goal = self._current_goal(scene, goals)
+        goal = current_goal(scene, goals)
         if goal is None:  # everything holds (the env ends the episode on success; this is a transient)
             target = Target(scene.eef_pos(), yaw_of(scene.eef_mat()), GRIPPER_OPEN)
             self.last_status = Status("done")
         else:
-            skill = self._skills.setdefault(goal, PickPlace(goal))
+            skill = self._skills.get(goal)
+            if skill is None:
+                skill = self._skills[goal] = skill_for(goal, scene)
             target, self.last_status = skill.target(scene)
         return chunk(
             scene.eef_pos(), scene.eef_vel(), scene.eef_mat(), scene.eef_angvel(), target, self.params.chunk_size
         )
 
-    @staticmethod
-    def _current_goal(scene: Scene, goals: list[Subgoal]) -> Subgoal | None:
-        for g in goals:
-            atom = [g.predicate, g.obj] + ([g.target] if g.target is not None else [])
-            if not scene.env._eval_predicate(atom):
-                return g
-        return None
-
     def describe(self) -> dict[str, Any]:
-        return {"privileged": True, "reads": "object poses, collision geometry, contacts, BDDL goal"}
+        return {
+            "privileged": True,
+            "reads": "object poses, collision geometry, joint positions, contacts, BDDL goal",
+            "predicates": list(SUPPORTED),
+        }

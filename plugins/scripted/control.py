@@ -39,6 +39,7 @@ class Target:
     vmax: float = 0.0125  # metres per step (the arm tops out near 0.013 at full action)
     gain: float = 0.35  # fraction of the remaining error to close per step
     accel: float | None = None  # cap on the change of per-step velocity (m/step^2); None = as fast as the arm goes
+    rot: np.ndarray | None = None  # full grip-site orientation, overriding `yaw` (a hand held sideways)
 
 
 def rot_z(yaw: float) -> np.ndarray:
@@ -49,6 +50,17 @@ def rot_z(yaw: float) -> np.ndarray:
 def down_orientation(yaw: float) -> np.ndarray:
     """The downward gripper turned by `yaw` about world z. Finger axis in world: (-sin yaw, cos yaw, 0)."""
     return rot_z(yaw) @ R_DOWN
+
+
+def sideways_orientation(direction: np.ndarray, pitch: float = 0.0) -> np.ndarray:
+    """The gripper pointing along horizontal `direction`, tipped down by `pitch`, fingers closing in the vertical
+    plane through `direction`."""
+    h = np.array([direction[0], direction[1], 0.0])
+    h /= max(float(np.linalg.norm(h)), 1e-9)
+    c, s = math.cos(pitch), math.sin(pitch)
+    z = c * h + np.array([0.0, 0.0, -s])
+    x = s * h + np.array([0.0, 0.0, c])
+    return np.stack([x, np.cross(z, x), z], axis=1)
 
 
 def yaw_of(mat: np.ndarray) -> float:
@@ -96,7 +108,7 @@ def chunk(
     p = np.array(pos, dtype=np.float64)
     v = np.array(vel, dtype=np.float64)
     w = np.array(angvel, dtype=np.float64)
-    goal_rot = down_orientation(target.yaw)
+    goal_rot = down_orientation(target.yaw) if target.rot is None else target.rot
     err_rot = rotvec(goal_rot @ np.asarray(mat).T)
     for i in range(n):
         vd = (target.pos - p) * target.gain

@@ -18,6 +18,7 @@ from plugins.scripted.control import GRIPPER_CLOSE, GRIPPER_OPEN, Target, wrap, 
 from plugins.scripted.goals import Subgoal
 from plugins.scripted.grasp import Grasp, extraction_shift, plan_grasp, transit_height
 from plugins.scripted.scene import Scene
+from plugins.scripted.status import Status
 
 PREGRASP = 0.06  # height of the pre-grasp pose above the grasp
 CLEAR = 0.035  # clearance kept between a carried object (or the fingertips) and what it passes over
@@ -26,14 +27,6 @@ CLOSE_CHUNKS = 2  # 16 steps: the Panda fingers need ~10 steps to close
 RELEASE_CHUNKS = 1
 MAX_ATTEMPTS = 4
 HELD_ACCEL = 0.003  # m/step^2 while carrying: a jerk can shake a rim-pinched bowl loose
-
-
-@dataclass
-class Status:
-    """What the skill did on this query, for diagnostics."""
-
-    phase: str
-    note: str = ""
 
 
 @dataclass

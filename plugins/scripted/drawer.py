@@ -1,0 +1,140 @@
+"""Opening and closing a drawer (a slide joint): pull it out by its handle, push it shut by its front.
+
+The drawer is the body its slide joint moves; its handle is that body's collision geom standing out farthest in the
+direction the drawer opens. To open, the hand comes down on the handle with the fingers across it, closes, and pulls
+along the slide by the distance still missing; to close, the closed hand comes down just outside the handle and
+pushes along the slide. Both stop as soon as the predicate holds (the backbone then moves on); a pull that slipped
+starts over from above.
+
+open:  approach -> descend -> close -> pull -> release -> retreat
+close: approach -> descend -> push -> retreat
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from plugins.scripted import articulation as art
+from plugins.scripted.control import GRIPPER_CLOSE, GRIPPER_OPEN, Target, sideways_orientation, yaw_for_finger_axis, yaw_of
+from plugins.scripted.goals import Subgoal
+from plugins.scripted.reach import approach, descend
+from plugins.scripted.scene import Scene
+from plugins.scripted.status import Status
+
+PREGRASP = 0.06
+INSERT_FROM = 0.08  # the sideways hand starts this far in front of the handle
+GRIP_OUTSIDE = 0.012  # grip site this far outside the handle's centre: the upper fingertip stays off the front
+SWING = 0.0  # radians the pulling hand points away from the robot, off the drawer's axis
+PITCH = 0.45  # the sideways hand tipped down: level, the arm cannot reach low enough (shoulder at its limit)
+PUSH_STANDOFF = 0.04  # grip site this far outside the handle's front before pushing
+OVERSHOOT = 0.02  # pull/push past the remaining distance: the arm lags its target
+MOVE_CHUNKS = 12
+SLIPPED = 0.03  # the hand this far from where it holds the handle: it let go
+PULL_SPEED = 0.004  # metres per step: the slide is damped, and a fast pull tears the handle out of the fingers
+PUSH_SPEED = 0.006
+
+
+@dataclass(frozen=True)
+class Handle:
+    centre: np.ndarray
+    front: float  # how far the handle reaches along `out` from its centre
+    out: np.ndarray  # unit horizontal direction the drawer opens in
+
+
+def handle(scene: Scene, j: art.Joint) -> Handle:
+    _, sign = art.goal_qpos(scene, j, "open")
+    out = art.axis(scene, j) * sign
+    out = np.array([out[0], out[1], 0.0])
+    out /= max(float(np.linalg.norm(out)), 1e-9)
+    corners = [art.geom_corners(scene, g) for g in art.body_geoms(scene, j.body)]
+    best = max(corners, key=lambda c: float((c @ out).max()))
+    centre = best.mean(axis=0)
+    return Handle(centre, float((best @ out).max() - centre @ out), out)
+
+
+@dataclass
+class Drawer:
+    goal: Subgoal
+    phase: str = "approach"
+    chunks_in_phase: int = 0
+    history: list[str] = field(default_factory=list)
+
+    def _set(self, phase: str) -> None:
+        self.history.append(phase)
+        self.phase, self.chunks_in_phase = phase, 0
+
+    def _pose(self, scene: Scene, h: Handle) -> tuple[np.ndarray, np.ndarray, float, np.ndarray | None]:
+        """Where the grip site goes before moving the drawer, where it comes from, and the hand's orientation.
+
+        To pull, the hand is held sideways, pointing at the drawer, fingers closing vertically on the handle: from
+        above, the inner finger would not fit between the handle and the drawer front. To push, the closed hand
+        comes down outside the handle, fingers across the slide (a flat face to push with)."""
+        if self.goal.predicate == "open":
+            # Pointing partly away from the robot keeps the wrist nearer to it: pointing straight at the drawer front,
+            # a high drawer at the far side of the table is out of the stretched arm's reach.
+            away = h.centre[:2] - scene.robot_base()[:2]
+            away /= max(float(np.linalg.norm(away)), 1e-9)
+            into = -h.out[:2] * np.cos(SWING) + away * np.sin(SWING)
+            rot = sideways_orientation(np.r_[into, 0.0], PITCH)
+            grip = h.centre + h.out * GRIP_OUTSIDE
+            return grip, grip + h.out * INSERT_FROM, 0.0, rot
+        yaw = yaw_for_finger_axis(float(np.arctan2(h.out[1], h.out[0])) + np.pi / 2, yaw_of(scene.eef_mat()))
+        pos = h.centre + h.out * (h.front + PUSH_STANDOFF)
+        return pos, pos + np.array([0.0, 0.0, PREGRASP]), yaw, None
+
+    def target(self, scene: Scene) -> tuple[Target, Status]:
+        j = art.joint(scene, self.goal.obj)
+        aim, _ = art.goal_qpos(scene, j, self.goal.predicate)
+        q = art.qpos(scene, j)
+        h = handle(scene, j)
+        eef = scene.eef_pos()
+        yaw_now = yaw_of(scene.eef_mat())
+        pulling = self.goal.predicate == "open"
+        grip = GRIPPER_OPEN if pulling else GRIPPER_CLOSE
+        self.chunks_in_phase += 1
+        note = f"q={q:.3f} aim={aim:.3f}"
+
+        pos, pre, yaw, rot = self._pose(scene, h)
+        if self.phase == "approach":
+            t = approach(scene, pre, yaw, exclude=(j.fixture,), gripper=grip, rot=rot)
+            if t is not None:
+                return t, Status("approach", f"{note} eef={np.round(eef, 3)} goal={np.round(t.pos, 3)} rerr={_rerr(scene, rot):.2f} q={np.round(scene.data.qpos[:7], 2)}")
+            self._set("descend")
+        if self.phase == "descend":
+            t = descend(scene, pos, yaw, gripper=grip, rot=rot)
+            if t is not None and self.chunks_in_phase < 8:
+                return t, Status("descend", f"{note} eef={np.round(eef, 3)} goal={np.round(t.pos, 3)}")
+            self._set("close" if pulling else "move")
+        if self.phase == "close":
+            if self.chunks_in_phase <= 2:
+                return Target(pos, yaw, GRIPPER_CLOSE, vmax=0.004, rot=rot), Status("close", note)
+            self._set("move")
+        if self.phase == "move":
+            # Where the hand should be on the handle now; farther than that from it, the handle slipped away.
+            off = float(np.linalg.norm(eef - pos))
+            if self.chunks_in_phase <= MOVE_CHUNKS and off < SLIPPED:
+                # The drawer moves along the slide axis by dq per unit qpos; go the rest of the way and a bit more.
+                towards = art.axis(scene, j) * np.sign(aim - q)
+                goal = pos + towards * (abs(aim - q) + OVERSHOOT)
+                vmax = PULL_SPEED if pulling else PUSH_SPEED
+                status = Status("pull" if pulling else "push", f"{note} off={off:.3f} w={scene.gripper_width():.3f}")
+                return Target(goal, yaw, GRIPPER_CLOSE, vmax=vmax, rot=rot), status
+            self._set("release")
+        if self.phase == "release":
+            if self.chunks_in_phase <= 1:
+                return Target(eef, yaw, GRIPPER_OPEN, vmax=0.002, rot=rot), Status("release", note)
+            self._set("retreat")
+        if self.phase == "retreat":
+            if self.chunks_in_phase <= 2:
+                back = np.r_[h.out[:2] * 0.05, 0.0] if pulling else np.array([0.0, 0.0, 0.05])
+                return Target(eef + back, yaw, GRIPPER_OPEN, rot=rot), Status("retreat", note)
+            self._set("approach")
+            return self.target(scene)
+        return Target(eef, yaw_now, GRIPPER_OPEN), Status(self.phase, "idle")
+
+
+def _rerr(scene, rot):
+    from plugins.scripted.control import rotvec
+    return 0.0 if rot is None else float(np.linalg.norm(rotvec(rot @ scene.eef_mat().T)))
