@@ -52,14 +52,14 @@ def down_orientation(yaw: float) -> np.ndarray:
     return rot_z(yaw) @ R_DOWN
 
 
-def sideways_orientation(direction: np.ndarray, pitch: float = 0.0) -> np.ndarray:
-    """The gripper pointing along horizontal `direction`, tipped down by `pitch`, fingers closing in the vertical
-    plane through `direction`."""
+def sideways_orientation(direction: np.ndarray, pitch: float = 0.0, across: bool = False) -> np.ndarray:
+    """The gripper pointing along horizontal `direction`, tipped down by `pitch`; the fingers close in the vertical
+    plane through `direction`, or horizontally across it when `across` (the palm's long side square to it)."""
     h = np.array([direction[0], direction[1], 0.0])
     h /= max(float(np.linalg.norm(h)), 1e-9)
     c, s = math.cos(pitch), math.sin(pitch)
     z = c * h + np.array([0.0, 0.0, -s])
-    x = s * h + np.array([0.0, 0.0, c])
+    x = np.array([-h[1], h[0], 0.0]) if across else s * h + np.array([0.0, 0.0, c])
     return np.stack([x, np.cross(z, x), z], axis=1)
 
 

@@ -34,6 +34,7 @@ MOVE_CHUNKS = 12
 SLIPPED = 0.03  # the hand this far from where it holds the handle: it let go
 PULL_SPEED = 0.004  # metres per step: the slide is damped, and a fast pull tears the handle out of the fingers
 PUSH_SPEED = 0.006
+PUSH_PITCH = 0.9
 
 
 @dataclass(frozen=True)
@@ -80,9 +81,8 @@ class Drawer:
             rot = sideways_orientation(np.r_[into, 0.0], PITCH)
             grip = h.centre + h.out * GRIP_OUTSIDE
             return grip, grip + h.out * INSERT_FROM, 0.0, rot
-        yaw = yaw_for_finger_axis(float(np.arctan2(h.out[1], h.out[0])) + np.pi / 2, yaw_of(scene.eef_mat()))
         pos = h.centre + h.out * (h.front + PUSH_STANDOFF)
-        return pos, pos + np.array([0.0, 0.0, PREGRASP]), yaw, None
+        return pos, pos + np.array([0.0, 0.0, PREGRASP]), 0.0, sideways_orientation(-h.out, PUSH_PITCH, across=True)
 
     def target(self, scene: Scene) -> tuple[Target, Status]:
         j = art.joint(scene, self.goal.obj)
@@ -112,14 +112,15 @@ class Drawer:
                 return Target(pos, yaw, GRIPPER_CLOSE, vmax=0.004, rot=rot), Status("close", note)
             self._set("move")
         if self.phase == "move":
-            # Where the hand should be on the handle now; farther than that from it, the handle slipped away.
+            # A pulling hand far from where it holds the handle let go of it; a pushing one only leans on it.
             off = float(np.linalg.norm(eef - pos))
-            if self.chunks_in_phase <= MOVE_CHUNKS and off < SLIPPED:
+            if self.chunks_in_phase <= MOVE_CHUNKS and (off < SLIPPED or not pulling):
                 # The drawer moves along the slide axis by dq per unit qpos; go the rest of the way and a bit more.
                 towards = art.axis(scene, j) * np.sign(aim - q)
-                goal = pos + towards * (abs(aim - q) + OVERSHOOT)
+                start = pos if pulling else h.centre + h.out * h.front
+                goal = start + towards * (abs(aim - q) + OVERSHOOT)
                 vmax = PULL_SPEED if pulling else PUSH_SPEED
-                status = Status("pull" if pulling else "push", f"{note} off={off:.3f} w={scene.gripper_width():.3f}")
+                status = Status("pull" if pulling else "push", f"{note} off={off:.3f} eef={np.round(eef, 3)} goal={np.round(goal, 3)} q={np.round(scene.data.qpos[:7], 2)}")
                 return Target(goal, yaw, GRIPPER_CLOSE, vmax=vmax, rot=rot), status
             self._set("release")
         if self.phase == "release":
