@@ -24,15 +24,17 @@ from plugins.scripted.scene import Scene
 from plugins.scripted.status import Status
 
 PREGRASP = 0.06
-INSERT_FROM = 0.08  # the sideways hand starts this far in front of the handle
+INSERT_FROM = 0.04  # the sideways hand starts this far in front of the handle
 GRIP_OUTSIDE = 0.012  # grip site this far outside the handle's centre: the upper fingertip stays off the front
 SWING = 0.0  # radians the pulling hand points away from the robot, off the drawer's axis
 PITCH = 0.45  # the sideways hand tipped down: level, the arm cannot reach low enough (shoulder at its limit)
 PUSH_STANDOFF = 0.04  # grip site this far outside the handle's front before pushing
 OVERSHOOT = 0.02  # pull/push past the remaining distance: the arm lags its target
 MOVE_CHUNKS = 12
+PULL_LEAD = 0.025
+CLOSE_CHUNKS = 3  # 24 steps: the fingers must have bitten on the handle before the pull starts
 SLIPPED = 0.03  # the hand this far from where it holds the handle: it let go
-PULL_SPEED = 0.004  # metres per step: the slide is damped, and a fast pull tears the handle out of the fingers
+PULL_SPEED = 0.005  # metres per step: the slide is damped, and a fast pull tears the handle out of the fingers
 PUSH_SPEED = 0.006
 PUSH_PITCH = 0.9
 
@@ -108,7 +110,7 @@ class Drawer:
                 return t, Status("descend", f"{note} eef={np.round(eef, 3)} goal={np.round(t.pos, 3)}")
             self._set("close" if pulling else "move")
         if self.phase == "close":
-            if self.chunks_in_phase <= 2:
+            if self.chunks_in_phase <= CLOSE_CHUNKS:
                 return Target(pos, yaw, GRIPPER_CLOSE, vmax=0.004, rot=rot), Status("close", note)
             self._set("move")
         if self.phase == "move":
@@ -118,7 +120,9 @@ class Drawer:
                 # The drawer moves along the slide axis by dq per unit qpos; go the rest of the way and a bit more.
                 towards = art.axis(scene, j) * np.sign(aim - q)
                 start = pos if pulling else h.centre + h.out * h.front
-                goal = start + towards * (abs(aim - q) + OVERSHOOT)
+                # A pull leads the handle by a little only: far ahead, the hand outruns the damped drawer and the
+                # handle slides out of the fingers.
+                goal = start + towards * min(abs(aim - q) + OVERSHOOT, PULL_LEAD if pulling else 1.0)
                 vmax = PULL_SPEED if pulling else PUSH_SPEED
                 status = Status("pull" if pulling else "push", f"{note} off={off:.3f} eef={np.round(eef, 3)} goal={np.round(goal, 3)} q={np.round(scene.data.qpos[:7], 2)}")
                 return Target(goal, yaw, GRIPPER_CLOSE, vmax=vmax, rot=rot), status
