@@ -32,6 +32,7 @@ PUSH_STANDOFF = 0.04  # grip site this far outside the handle's front before pus
 OVERSHOOT = 0.02  # pull/push past the remaining distance: the arm lags its target
 MOVE_CHUNKS = 12
 PULL_LEAD = 0.025
+PULL_PRESS = 0.006  # aim the pull this far low: the pulled hand rides up and off the handle otherwise
 CLOSE_CHUNKS = 3  # 24 steps: the fingers must have bitten on the handle before the pull starts
 SLIPPED = 0.03  # the hand this far from where it holds the handle: it let go
 PULL_SPEED = 0.005  # metres per step: the slide is damped, and a fast pull tears the handle out of the fingers
@@ -102,12 +103,12 @@ class Drawer:
         if self.phase == "approach":
             t = approach(scene, pre, yaw, exclude=(j.fixture,), gripper=grip, rot=rot)
             if t is not None:
-                return t, Status("approach", f"{note} eef={np.round(eef, 3)} goal={np.round(t.pos, 3)} rerr={_rerr(scene, rot):.2f} q={np.round(scene.data.qpos[:7], 2)}")
+                return t, Status("approach", note)
             self._set("descend")
         if self.phase == "descend":
             t = descend(scene, pos, yaw, gripper=grip, rot=rot)
             if t is not None and self.chunks_in_phase < 8:
-                return t, Status("descend", f"{note} eef={np.round(eef, 3)} goal={np.round(t.pos, 3)}")
+                return t, Status("descend", note)
             self._set("close" if pulling else "move")
         if self.phase == "close":
             if self.chunks_in_phase <= CLOSE_CHUNKS:
@@ -123,8 +124,10 @@ class Drawer:
                 # A pull leads the handle by a little only: far ahead, the hand outruns the damped drawer and the
                 # handle slides out of the fingers.
                 goal = start + towards * min(abs(aim - q) + OVERSHOOT, PULL_LEAD if pulling else 1.0)
+                if pulling:
+                    goal[2] -= PULL_PRESS
                 vmax = PULL_SPEED if pulling else PUSH_SPEED
-                status = Status("pull" if pulling else "push", f"{note} off={off:.3f} eef={np.round(eef, 3)} goal={np.round(goal, 3)} q={np.round(scene.data.qpos[:7], 2)}")
+                status = Status("pull" if pulling else "push", f"{note} off={off:.3f}")
                 return Target(goal, yaw, GRIPPER_CLOSE, vmax=vmax, rot=rot), status
             self._set("release")
         if self.phase == "release":
@@ -139,7 +142,3 @@ class Drawer:
             return self.target(scene)
         return Target(eef, yaw_now, GRIPPER_OPEN), Status(self.phase, "idle")
 
-
-def _rerr(scene, rot):
-    from plugins.scripted.control import rotvec
-    return 0.0 if rot is None else float(np.linalg.norm(rotvec(rot @ scene.eef_mat().T)))

@@ -67,10 +67,21 @@ class PickPlace:
         region = scene.region(name)
         xy = region.pos[:2]
         parent = scene.region_parent(name)
+        if self._entered(scene):
+            return xy, float(region.pos[2])  # a drawer's site sits inside it; its listed size is not the drawer's
         if self.goal.predicate == "in" and parent is not None:
             return xy, float(scene.box(parent).hi[2])  # drop in over the container's rim
         half_z = 0.0 if region.half is None else float(region.half[2])
         return xy, float(region.pos[2] + half_z)
+
+    def _entered(self, scene: Scene) -> tuple[str, ...]:
+        """The cabinet whose open drawer the object goes into: carried in under its top, not over it."""
+        name = self.goal.target
+        site = scene.env.object_sites_dict.get(name) if name is not None else None
+        if self.goal.predicate == "in" and site is not None and getattr(site, "joints", None):
+            parent = scene.region_parent(name)
+            return (parent,) if parent is not None else ()
+        return ()
 
     def _held(self, scene: Scene) -> bool:
         obj = self.goal.obj
@@ -135,7 +146,9 @@ class PickPlace:
                 return self.target(scene)
             err = g.pos - eef
             xy_off = float(np.linalg.norm(err[:2]))
-            if float(np.linalg.norm(err)) < 0.008 or (abs(err[2]) < 0.012 and xy_off < 0.008 and self.chunks_in_phase > 3):
+            settled = self.chunks_in_phase > 3 and self._stalled(scene) and float(np.linalg.norm(err)) < 0.02
+            if float(np.linalg.norm(err)) < 0.008 or (abs(err[2]) < 0.012 and xy_off < 0.008 and self.chunks_in_phase > 3) or settled:
+                # (settled: held up a centimetre short by the object's own shape, a moka pot's lid; close there)
                 self._set("close")
             elif self.chunks_in_phase > 1 and self._stalled(scene) and (err[2] < -0.015 or xy_off > 0.01):
                 # Stuck on something on the way down (a rim, a wall): back up and come down again, and after
@@ -181,7 +194,8 @@ class PickPlace:
         offset_xy = (eef - scene.body_pos(obj))[:2]
         place_xy = dest_xy + offset_xy
         yaw = self.grasp.yaw if self.grasp is not None else yaw_now
-        over = transit_height(scene, eef, np.r_[place_xy, eef[2]], exclude=(obj,), radius=0.5 * float(max(obj_box.size[:2])))
+        over = transit_height(scene, eef, np.r_[place_xy, eef[2]], exclude=(obj,) + self._entered(scene),
+                              radius=0.5 * float(max(obj_box.size[:2])))
         carry_z = max(over, support) + CLEAR + below
         release_z = support + RELEASE_GAP + below
 
