@@ -31,6 +31,8 @@ def main(args: argparse.Namespace) -> int:
             elif kind == "backbone":
                 missing = cls.available()
                 extra = f" [not installed: {missing}]" if missing else ""
+                note = getattr(cls, "list_note", "")  # what a backbone can and cannot do, in its own words
+                extra += f" [{note}]" if note else ""
             elif kind == "guard" and cls.privileged:
                 extra = " [privileged]"
             print(f"  {e.name:<28} {cls.version:<6} {str(e.origin):<24} {cls.summary}{extra}")

@@ -16,7 +16,7 @@ import numpy as np
 from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
 from harness.params import param
 from plugins.scripted.control import GRIPPER_OPEN, Target, chunk, yaw_of
-from plugins.scripted.goals import SUPPORTED, Subgoal, parse_goal
+from plugins.scripted.goals import SUPPORTED, SUPPORTED_NOTES, Subgoal, parse_goal
 from plugins.scripted.order import current_goal
 from plugins.scripted.scene import Scene
 from plugins.scripted.skills import Skill, skill_for
@@ -33,6 +33,7 @@ class Scripted(Backbone):
     version = "1.0"
     summary = "privileged scripted expert (reads object poses and the BDDL goal from the simulator; no cameras)"
     Params = ScriptedParams
+    list_note = "goal predicates: " + ", ".join(SUPPORTED_NOTES)
 
     def __init__(self, params: Any = None) -> None:
         super().__init__(params if params is not None else ScriptedParams())
