@@ -1,8 +1,10 @@
 """The `scripted` backbone: a privileged expert (reads simulator state, not a learned policy).
 
-Modules, one job each: `goals` (BDDL goal -> subgoals), `scene` (geometry from MuJoCo), `grasp` (grasp and place
-poses), `control` (Cartesian target -> OSC_POSE chunk), `pickplace` (the pick-and-place phase machine),
-`backbone` (the plugin class).
+Modules, one job each: `goals` (BDDL goal -> subgoals), `order` (which subgoal now), `skills` (which skill for a
+predicate), `scene` (geometry from MuJoCo), `articulation` (the joint behind a goal argument), `grasp` (grasp and
+place poses), `reach` (getting the hand over and onto something), `control` (Cartesian target -> OSC_POSE chunk),
+the skills `pickplace` (on/in), `drawer` (open/close a slide), `door` (close a hinge), `knob` (turnon/turnoff),
+and `backbone` (the plugin class).
 """
 
 from plugins.scripted.backbone import Scripted

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 PLACE_PREDICATES = ("on", "in")
 ARTICULATION_PREDICATES = ("open", "close", "turnon", "turnoff")
 SUPPORTED = PLACE_PREDICATES + ARTICULATION_PREDICATES
-# What `rcrm-harness list` says: a hinged door can be closed but not opened (`door.py`).
-SUPPORTED_NOTES = ("on", "in", "open (drawers)", "close (drawers, doors)", "turnon", "turnoff")
+# What `rcrm-harness list` says: a hinged door can be closed but not opened (`door.py`), nor anything put behind it.
+SUPPORTED_NOTES = ("on", "in (not behind a hinged door)", "open (drawers)", "close (drawers, doors)", "turnon", "turnoff")
 
 
 @dataclass(frozen=True)

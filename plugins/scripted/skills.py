@@ -23,9 +23,23 @@ def skill_for(goal: Subgoal, scene: Scene) -> Skill:
     """A fresh skill for `goal`. Open/close pick the skill by the joint behind the argument (a slide is a drawer,
     a hinge a door); turnon/turnoff are knobs."""
     if goal.is_place:
+        if goal.predicate == "in" and goal.target is not None and _behind_a_door(scene, goal.target):
+            raise NotImplementedError(
+                f"scripted: predicate 'in' not supported into {goal.target!r} (behind a hinged door: the hand points "
+                "down and cannot lower an object into it)"
+            )
         return PickPlace(goal)
     if goal.predicate in ("turnon", "turnoff"):
         return Knob(goal)
     if art.joint(scene, goal.obj).kind == art.HINGE:
         return Door(goal)
     return Drawer(goal)
+
+
+def _behind_a_door(scene: Scene, region: str) -> bool:
+    """A region inside a fixture closed by a hinged door (the microwave's heating region)."""
+    site = scene.env.object_sites_dict.get(region)
+    if site is None or getattr(site, "joints", None):
+        return False  # a drawer's region lists its own slide
+    names = art.joint_names(scene, region)
+    return bool(names) and art.joint(scene, region).kind == art.HINGE
