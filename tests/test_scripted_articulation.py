@@ -1,7 +1,7 @@
 """The scripted expert's articulation skills and goal ordering on the real LIBERO simulator: it opens a drawer,
 turns a stove knob, does a two-stage task (bowl into an open drawer, then the drawer shut, though the goal lists the
-`close` first), reads the fixtures' own articulation ranges, and a goal it cannot do becomes an error record naming
-the predicate. Horizons are cut to a little over what each episode needs (measured: 174, 109 and 258 steps)."""
+`close` first), reads the fixtures' own articulation ranges, and the goals it cannot do (open a hinged door, put a
+mug in the microwave) become error records naming the predicate. Horizons are cut to a little over what each episode needs (measured: 174, 109 and 258 steps)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from plugins.scripted.order import current_goal
 from plugins.scripted.scene import Scene
 
 GOAL_OPEN_DRAWER, GOAL_TURN_ON_STOVE = 0, 7  # LIBERO-Goal task ids
-LONG_DRAWER_AND_CLOSE = 3  # LIBERO-10 task id
+LONG_DRAWER_AND_CLOSE, LONG_MUG_IN_MICROWAVE = 3, 9  # LIBERO-10 task ids
 LIBERO_90_OPEN_MICROWAVE = 35
 
 
@@ -69,7 +69,7 @@ def test_reads_the_fixtures_own_ranges_and_fails_where_the_state_says_no(goal_ru
 
 @pytest.fixture(scope="module")
 def long_runner():
-    r = _runner("10", (LONG_DRAWER_AND_CLOSE,), max_steps=300)
+    r = _runner("10", (LONG_DRAWER_AND_CLOSE, LONG_MUG_IN_MICROWAVE), max_steps=300)
     yield r
     r.close()
 
@@ -97,4 +97,13 @@ def test_opening_a_hinged_door_is_an_error_record_naming_the_predicate():
     assert rec.error is not None
     assert rec.error["type"] == "NotImplementedError"
     assert "'open'" in rec.error["message"] and "microwave_1" in rec.error["message"]
+    assert rec.steps == 0
+
+
+def test_putting_a_mug_in_the_microwave_is_an_error_record_naming_the_predicate(long_runner):
+    rec = _episode(long_runner, LONG_MUG_IN_MICROWAVE)
+    assert rec.success is False
+    assert rec.error is not None
+    assert rec.error["type"] == "NotImplementedError"
+    assert "'in'" in rec.error["message"] and "microwave_1_heating_region" in rec.error["message"]
     assert rec.steps == 0

@@ -67,21 +67,10 @@ class PickPlace:
         region = scene.region(name)
         xy = region.pos[:2]
         parent = scene.region_parent(name)
-        if self._entered(scene):
-            return xy, float(region.pos[2])  # a drawer's site sits inside it; its listed size is not the drawer's
         if self.goal.predicate == "in" and parent is not None:
             return xy, float(scene.box(parent).hi[2])  # drop in over the container's rim
         half_z = 0.0 if region.half is None else float(region.half[2])
         return xy, float(region.pos[2] + half_z)
-
-    def _entered(self, scene: Scene) -> tuple[str, ...]:
-        """The cabinet whose open drawer the object goes into: carried in under its top, not over it."""
-        name = self.goal.target
-        site = scene.env.object_sites_dict.get(name) if name is not None else None
-        if self.goal.predicate == "in" and site is not None and getattr(site, "joints", None):
-            parent = scene.region_parent(name)
-            return (parent,) if parent is not None else ()
-        return ()
 
     def _held(self, scene: Scene) -> bool:
         obj = self.goal.obj
@@ -194,8 +183,7 @@ class PickPlace:
         offset_xy = (eef - scene.body_pos(obj))[:2]
         place_xy = dest_xy + offset_xy
         yaw = self.grasp.yaw if self.grasp is not None else yaw_now
-        over = transit_height(scene, eef, np.r_[place_xy, eef[2]], exclude=(obj,) + self._entered(scene),
-                              radius=0.5 * float(max(obj_box.size[:2])))
+        over = transit_height(scene, eef, np.r_[place_xy, eef[2]], exclude=(obj,), radius=0.5 * float(max(obj_box.size[:2])))
         carry_z = max(over, support) + CLEAR + below
         release_z = support + RELEASE_GAP + below
 
