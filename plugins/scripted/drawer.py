@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from plugins.scripted import articulation as art
-from plugins.scripted.control import GRIPPER_CLOSE, GRIPPER_OPEN, Target, sideways_orientation, yaw_for_finger_axis, yaw_of
+from plugins.scripted.control import GRIPPER_CLOSE, GRIPPER_OPEN, Target, sideways_orientation, yaw_of
 from plugins.scripted.goals import Subgoal
 from plugins.scripted.reach import approach, descend
 from plugins.scripted.scene import Scene
@@ -26,18 +26,17 @@ from plugins.scripted.status import Status
 PREGRASP = 0.06
 INSERT_FROM = 0.04  # the sideways hand starts this far in front of the handle
 GRIP_OUTSIDE = 0.012  # grip site this far outside the handle's centre: the upper fingertip stays off the front
-SWING = 0.0  # radians the pulling hand points away from the robot, off the drawer's axis
 PITCH = 0.45  # the sideways hand tipped down: level, the arm cannot reach low enough (shoulder at its limit)
 PUSH_STANDOFF = 0.04  # grip site this far outside the handle's front before pushing
 OVERSHOOT = 0.02  # pull/push past the remaining distance: the arm lags its target
 MOVE_CHUNKS = 12
-PULL_LEAD = 0.025
+PULL_LEAD = 0.025  # how far the pull target runs ahead of the handle
 PULL_PRESS = 0.006  # aim the pull this far low: the pulled hand rides up and off the handle otherwise
 CLOSE_CHUNKS = 3  # 24 steps: the fingers must have bitten on the handle before the pull starts
 SLIPPED = 0.03  # the hand this far from where it holds the handle: it let go
 PULL_SPEED = 0.005  # metres per step: the slide is damped, and a fast pull tears the handle out of the fingers
 PUSH_SPEED = 0.006
-PUSH_PITCH = 0.9
+PUSH_PITCH = 0.9  # the pushing hand tipped towards the drawer, so the palm stays clear of the drawer above
 
 
 @dataclass(frozen=True)
@@ -74,14 +73,10 @@ class Drawer:
 
         To pull, the hand is held sideways, pointing at the drawer, fingers closing vertically on the handle: from
         above, the inner finger would not fit between the handle and the drawer front. To push, the closed hand
-        comes down outside the handle, fingers across the slide (a flat face to push with)."""
+        comes down outside the handle tipped towards it, palm across the slide: upright, the palm would hit the
+        drawer above before the pushed one is shut."""
         if self.goal.predicate == "open":
-            # Pointing partly away from the robot keeps the wrist nearer to it: pointing straight at the drawer front,
-            # a high drawer at the far side of the table is out of the stretched arm's reach.
-            away = h.centre[:2] - scene.robot_base()[:2]
-            away /= max(float(np.linalg.norm(away)), 1e-9)
-            into = -h.out[:2] * np.cos(SWING) + away * np.sin(SWING)
-            rot = sideways_orientation(np.r_[into, 0.0], PITCH)
+            rot = sideways_orientation(-h.out, PITCH)
             grip = h.centre + h.out * GRIP_OUTSIDE
             return grip, grip + h.out * INSERT_FROM, 0.0, rot
         pos = h.centre + h.out * (h.front + PUSH_STANDOFF)
