@@ -53,6 +53,8 @@ def main(args: argparse.Namespace) -> int:
                 extra = f" [not installed: {missing}]" if missing else ""
                 if e.name == backbone.name:
                     extra += f" [reads {describe_inputs(reads)}]"
+                note = getattr(cls, "list_note", "")  # what a backbone can and cannot do, in its own words
+                extra += f" [{note}]" if note else ""
             elif kind == "guard" and cls.privileged:
                 extra = " [privileged]"
             print(f"  {e.name:<28} {cls.version:<6} {str(e.origin):<24} {cls.summary}{extra}")
