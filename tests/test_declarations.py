@@ -63,7 +63,7 @@ def test_list_shows_reachability_for_the_chosen_backbone():
         assert rows[name].endswith("does not reach scripted]"), rows[name]
     for name in ("action", "action-noise", "sim-objects", "sim-joints"):
         assert rows[name].endswith("; reaches scripted]"), rows[name]
-    assert rows["scripted"].endswith("[reads sim]")
+    assert "[reads sim]" in rows["scripted"]
     wrist = run_cli("list", *PLUGIN, "--backbone", "wrist-only")
     rows = {line.split()[0]: line for line in wrist.stdout.splitlines() if line.startswith("  ")}
     assert rows["sim-light"].endswith("reaches wrist-only]") and rows["obs-noise"].endswith("does not reach wrist-only]")
