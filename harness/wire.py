@@ -16,8 +16,10 @@ from __future__ import annotations
 
 from typing import Any
 
-import msgpack
 import numpy as np
+
+# msgpack comes with the `openpi` extra: imported where a frame is made or read, so that the core install (which
+# registers `--backbone openpi` among the built-ins) loads without it.
 
 ARRAY_TAG = b"__ndarray__"
 SCALAR_TAG = b"__npgeneric__"
@@ -43,11 +45,15 @@ def _decode(obj: dict) -> Any:
 
 def pack(value: Any) -> bytes:
     """A msgpack frame, NumPy values in OpenPI's layout (C order: `tobytes` of a non-contiguous view copies)."""
+    import msgpack
+
     return msgpack.packb(value, default=_encode)
 
 
 def unpack(frame: bytes) -> Any:
     """The inverse of `pack`. Arrays come back read-only, as views on the frame."""
+    import msgpack
+
     return msgpack.unpackb(frame, object_hook=_decode)
 
 
