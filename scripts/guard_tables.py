@@ -65,7 +65,11 @@ def compute_counts(records: list[dict[str, Any]]) -> dict[str, float]:
 
 
 def paired_row(label: str, summary: dict[str, Any], records: list[dict[str, Any]]) -> str:
-    c = condition(summary)
+    return condition_row(label, condition(summary), records)
+
+
+def condition_row(label: str, c: dict[str, Any], records: list[dict[str, Any]]) -> str:
+    """One table row for one stress condition `c` of a summary; `records` are that condition's records."""
     p = c["paired"]
     m = p["mcnemar"]
     lo, hi = p["interval"]["interval"]  # BCa bootstrap where at least 10 pairs differ, else the score interval

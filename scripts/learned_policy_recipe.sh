@@ -3,18 +3,27 @@
 #   demos (scripted expert, fresh placements) -> lerobot-train (ACT from scratch) -> calibrate (fresh placements)
 #   -> paired evaluation on the official init states (which the policy never saw in training).
 #
-#   SUITE=spatial TASK=0 SIZE=64 STEPS=10000 scripts/learned_policy_recipe.sh
+#   SUITE=spatial TASK=0 SIZE=64 STEPS=4000 scripts/learned_policy_recipe.sh
 #
-# CPU cost on this 2-core machine (idle), from measured step times: one ACT training step (17M parameters, batch 16,
-# two cameras) is 0.36 s at 64x64 and 0.77 s at 128x128, so STEPS=10000 is about 1 h at 64 and 2.1 h at 128.
-# Collection renders both cameras at every step (what a dataset needs), a few seconds per episode more than an
-# evaluation episode. No pretrained weights are used (none can be downloaded here): the ResNet-18 is trained from
-# scratch. Checkpoints stay out of git: this script reproduces them.
+# The policy: LeRobot ACT from scratch (no pretrained weights can be downloaded here), 64x64 frames of both cameras,
+# dim_model 256 / feed-forward 1024 (19M parameters, 11M of them the ResNet-18), chunk 20, 10 actions executed per
+# query, learning rate 1e-4 (LeRobot's ACT default, 1e-5, is meant for fine-tuning a pretrained ResNet).
+# CPU cost on this 2-core machine: about 0.4 s a training step idle (2 threads); 1.0 s a step with one thread while
+# other jobs ran, so STEPS=4000 is 30-70 min. Collection renders both cameras at every step (what a dataset needs).
+# Under a loaded machine set THREADS=1: two OpenMP threads that lose their cores to other processes were 10x slower.
+# Checkpoints stay out of git: this script reproduces them.
+#
+# Evaluation (each stage skipped when done, resumable): clean success on official init states EVAL_INITS (the
+# policy never saw them: its demonstrations are fresh placements), every stress family at severity 3 on STRESS_INITS,
+# and severity sweeps of obs-noise, visual-patch, sim-camera and the action preset on SWEEP_INITS; all paired,
+# unguarded vs RCRM-guarded, the guard calibrated on fresh placements of this policy. Tables:
+#   python scripts/stress_table.py $OUT/eval-clean $OUT/s3/* $OUT/sweep/*
 set -euo pipefail
 cd "$(dirname "$0")/.."
 H=.venv/bin
-SUITE="${SUITE:-spatial}"; TASK="${TASK:-0}"; SIZE="${SIZE:-64}"; DEMOS="${DEMOS:-50}"; STEPS="${STEPS:-10000}"
-CHUNK="${CHUNK:-20}"; EXECUTE="${EXECUTE:-10}"; EVAL_INITS="${EVAL_INITS:-0-49}"
+SUITE="${SUITE:-spatial}"; TASK="${TASK:-0}"; SIZE="${SIZE:-64}"; DEMOS="${DEMOS:-50}"; STEPS="${STEPS:-4000}"
+CHUNK="${CHUNK:-20}"; EXECUTE="${EXECUTE:-10}"; EVAL_INITS="${EVAL_INITS:-0-49}"; THREADS="${THREADS:-2}"
+STRESS_INITS="${STRESS_INITS:-0-9}"; SWEEP_INITS="${SWEEP_INITS:-0-4}"; WORKERS="${WORKERS:-2}"
 OUT="${OUT:-results/learned/${SUITE}-t${TASK}-${SIZE}px}"
 MODEL="$OUT/train/checkpoints/last/pretrained_model"
 export HF_HUB_OFFLINE=1 HF_DATASETS_OFFLINE=1  # everything is local: a hub lookup would fail here anyway
@@ -24,15 +33,35 @@ if [ ! -f "$OUT/demos/meta/info.json" ]; then
     $( [ -d "$OUT/demos.run" ] && echo --resume )
 fi
 if [ ! -f "$MODEL/model.safetensors" ]; then
-  /usr/bin/time -v "$H/lerobot-train" --dataset.repo_id="rcrm-harness/${SUITE}-t${TASK}" --dataset.root="$OUT/demos" \
+  OMP_NUM_THREADS="$THREADS" MKL_NUM_THREADS="$THREADS" /usr/bin/time -v "$H/lerobot-train" --dataset.repo_id="rcrm-harness/${SUITE}-t${TASK}" --dataset.root="$OUT/demos" \
     --policy.type=act --policy.device=cpu --policy.push_to_hub=false --policy.pretrained_backbone_weights=null \
-    --policy.chunk_size="$CHUNK" --policy.n_action_steps="$EXECUTE" --steps="$STEPS" --batch_size=16 \
-    --save_freq="$STEPS" --log_freq=100 --num_workers=1 --wandb.enable=false --eval_freq=0 \
+    --policy.chunk_size="$CHUNK" --policy.n_action_steps="$EXECUTE" --policy.dim_model=256 \
+    --policy.dim_feedforward=1024 --policy.optimizer_lr=1e-4 --policy.optimizer_lr_backbone=1e-4 \
+    --steps="$STEPS" --batch_size=16 --save_freq=1000 --log_freq=100 --num_workers=1 --wandb.enable=false --eval_freq=0 \
     --output_dir="$OUT/train" 2> >(tee "$OUT/train.log" >&2)
 fi
 POLICY=(--backbone lerobot --backbone-opt "path=$MODEL" --backbone-opt "resize=$SIZE")
 [ -f "$OUT/calibration.json" ] || "$H/rcrm-harness" calibrate --suite "$SUITE" --tasks "$TASK" "${POLICY[@]}" \
-  --out "$OUT/calibration.json"
-"$H/rcrm-harness" --suite "$SUITE" --tasks "$TASK" --init "$EVAL_INITS" "${POLICY[@]}" --stress none --guard on \
-  --calibration "$OUT/calibration.json" --out "$OUT/eval-clean" $( [ -d "$OUT/eval-clean" ] && echo --resume )
-"$H/rcrm-harness" check "$OUT/eval-clean" --non-regression || true
+  --init fresh:10 --workers "$WORKERS" --no-progress --out "$OUT/calibration.json"
+paired() {  # paired() OUT ARGS...: one paired run, resumed when it exists, skipped when its summary exists
+  local out=$1; shift
+  [ -f "$out/summary.json" ] && return 0
+  "$H/rcrm-harness" --suite "$SUITE" --tasks "$TASK" "${POLICY[@]}" --guard on --calibration "$OUT/calibration.json" \
+    --workers "$WORKERS" --no-progress --out "$out" $( [ -d "$out" ] && echo --resume ) "$@"
+}
+if [ "${CLEAN:-1}" = 1 ]; then  # CLEAN=0: a second lane of stress runs, beside one that runs the clean stage
+  paired "$OUT/eval-clean" --init "$EVAL_INITS" --stress none
+  "$H/rcrm-harness" check "$OUT/eval-clean" --non-regression || true
+fi
+# Every built-in family (`rcrm-harness list`), each in its own run (`--stress a,b` would stack a and b into one
+# condition). The lang-* families do not reach a policy that reads no instruction (ACT): such a run only repeats the
+# clean episodes, so leave them out of FAMILIES for it.
+FAMILIES="${FAMILIES:-action action-noise action-burst gripper-flip action-bias action-drop action-delay action-scale \
+obs-noise obs-blur obs-brightness obs-fog proprio-noise visual-patch lang-suffix lang-paraphrase lang-blank \
+sim-camera sim-light sim-joints sim-objects}"
+for f in $FAMILIES; do paired "$OUT/s3/$f" --init "$STRESS_INITS" --stress "$f" --severity 3; done
+# Severity sweeps (severity 3 is in s3/): SWEEP_SEVERITIES, e.g. 1-5, or 1,5 beside s3/.
+for f in ${SWEEP_FAMILIES:-obs-noise visual-patch sim-camera action}; do
+  paired "$OUT/sweep/$f" --init "$SWEEP_INITS" --stress "$f" --severity "${SWEEP_SEVERITIES:-1,2,4,5}"
+done
+"$H/python" scripts/stress_table.py "$OUT/eval-clean" "$OUT"/s3/* "$OUT"/sweep/*

@@ -92,12 +92,15 @@ class Fitted:
     workspace: Workspace | None = None
     dwell: int = 4
     strict_switch: bool = False
+    bounds_tol: np.ndarray | None = None  # per axis: how far past [-1, 1] clean chunks went (None: not at all)
     meta: dict[str, Any] = field(default_factory=dict)
 
     def describe(self) -> dict[str, Any]:
         out: dict[str, Any] = {"calibrated": self.calibrated, "dwell": self.dwell, "strict_switch": self.strict_switch}
         if self.workspace is not None:
             out["workspace"] = self.workspace.as_dict()
+        if self.bounds_tol is not None:
+            out["bounds_tolerance"] = [round(float(x), 4) for x in self.bounds_tol]
         if self.calibrated:
             out.update({k: self.meta[k] for k in ("digest", "suite", "backbone", "episodes", "chunks") if k in self.meta})
             assert self.chunk_ref is not None
@@ -169,14 +172,14 @@ def collect(records: list[Any], meta: dict[str, Any]) -> dict[str, Any]:
 
 
 def _episode_features(episode: dict[str, Any], workspace: Workspace | None, gripper_min: float, dwell: int,
-                      strict: bool = False):
+                      strict: bool = False, bounds_tol: np.ndarray | None = None):
     """Replay one clean episode through the feature code: (chunk dict, ChunkFeatures) per query."""
     hist = History()
     out = []
     for ch in episode["chunks"]:
         actions = np.asarray(ch["actions"], dtype=np.float64)
         proprio = np.asarray(ch["proprio"], dtype=np.float64)
-        f = compute(actions, hist, proprio, workspace, gripper_min, dwell, strict)
+        f = compute(actions, hist, proprio, workspace, gripper_min, dwell, strict, bounds_tol)
         out.append((ch, f))
         for a in actions[: int(ch["executed"])]:
             hist.push(a)
@@ -203,6 +206,19 @@ def _clean_dwell(episodes: list[dict[str, Any]], limit: int) -> int:
     return 1
 
 
+def _clean_overshoot(episodes: list[dict[str, Any]]) -> np.ndarray | None:
+    """Per axis, the largest excess over [-1, 1] of any finite action in a clean chunk; None when there is none
+    (the bounds rule then stays exact). As with the dwell, the rule must stay silent on clean data."""
+    worst = np.zeros(7)
+    for ep in episodes:
+        for ch in ep["chunks"]:
+            a = np.asarray(ch["actions"], dtype=np.float64)
+            with np.errstate(invalid="ignore"):
+                over = np.where(np.isfinite(a), np.abs(a) - 1.0, 0.0)
+            worst = np.maximum(worst, over.max(axis=0, initial=0.0))
+    return worst if (worst > 0).any() else None
+
+
 def fit(data: dict[str, Any], params: Any, center: RewardCenter) -> Fitted:
     """Replay the clean episodes under `params` (and the reward center's channels) into a `Fitted` calibration.
     Sets `center.heur_scales`."""
@@ -218,14 +234,15 @@ def fit(data: dict[str, Any], params: Any, center: RewardCenter) -> Fitted:
     allt = np.vstack(targets)
     workspace = Workspace(allt.min(axis=0) - params.workspace_margin, allt.max(axis=0) + params.workspace_margin)
 
-    replayed = [(ep, _episode_features(ep, workspace, params.gripper_min, dwell)) for ep in episodes]
+    tol = _clean_overshoot(episodes)
+    replayed = [(ep, _episode_features(ep, workspace, params.gripper_min, dwell, False, tol)) for ep in episodes]
     heur = np.vstack([f.heur for _, chunks in replayed for _, f in chunks])
     late = int((heur[:, BINARY[0]] > 0).sum())
     # A backbone seen to never switch its gripper late in a chunk (over enough actions to say so) gets the strict
     # reversal rule; one that does switch late keeps only the heuristic evidence.
     strict = late == 0 and len(heur) >= STRICT_MIN_ACTIONS
     if strict:
-        replayed = [(ep, _episode_features(ep, workspace, params.gripper_min, dwell, True)) for ep in episodes]
+        replayed = [(ep, _episode_features(ep, workspace, params.gripper_min, dwell, True, tol)) for ep in episodes]
     scales = np.quantile(heur, 0.95, axis=0)
     for j in BINARY:
         freq = (float((heur[:, j] > 0).sum()) + 1.0) / (len(heur) + 2.0)
@@ -287,5 +304,6 @@ def fit(data: dict[str, Any], params: Any, center: RewardCenter) -> Fitted:
         workspace=workspace,
         dwell=dwell,
         strict_switch=strict,
+        bounds_tol=tol,
         meta=meta,
     )

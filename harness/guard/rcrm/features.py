@@ -6,7 +6,9 @@ variant or weighting (see `calibration.py`).
 
 Rule features are violation magnitudes (0 = the check passes):
 - `nonfinite`: 1 when any axis is NaN or infinite;
-- `bounds`: total excess of the axes over [-1, 1];
+- `bounds`: total excess of the axes over [-1, 1] (over [-1 - tol, 1 + tol] per axis, where the clean calibration
+  saw this backbone overshoot by tol: a policy that regresses its gripper onto +-1 commands 1.03 on clean chunks,
+  robosuite clips it as it clips 1.0, and a rule that fires on every clean chunk says nothing);
 - `gripper_invalid`: how far |gripper| falls short of `gripper_min` (robosuite only reads its sign; a command near
   0 is ambiguous);
 - `workspace`: metres by which the commanded end-effector target leaves the workspace box (and goes further out
@@ -198,6 +200,7 @@ def compute(
     gripper_min: float,
     dwell: int,
     strict_switch: bool = False,
+    bounds_tol: np.ndarray | None = None,
 ) -> ChunkFeatures:
     """`strict_switch`: the calibration saw this backbone never switch its gripper late in a chunk, so such a
     switch also counts as an implausible reversal (a flip hitting the end of a chunk)."""
@@ -207,7 +210,8 @@ def compute(
     rule = np.zeros((k, len(RULES)))
     rule[:, 0] = (~finite).astype(float)
     with np.errstate(invalid="ignore"):
-        excess = np.where(np.isfinite(raw), np.maximum(np.abs(raw) - 1.0, 0.0), 0.0)
+        limit = 1.0 if bounds_tol is None else 1.0 + np.asarray(bounds_tol, dtype=np.float64)
+        excess = np.where(np.isfinite(raw), np.maximum(np.abs(raw) - limit, 0.0), 0.0)
     rule[:, 1] = excess.sum(axis=1)
     g = actions[:, 6]
     rule[:, 2] = np.where(finite, np.maximum(gripper_min - np.abs(g), 0.0), 0.0)

@@ -213,7 +213,7 @@ class RcrmGuard(Guard):
         p = self.params
         self.evaluations += 1
         f = compute(chunk, self.hist, proprio, self.workspace, p.gripper_min, self.fitted.dwell,
-                    self.fitted.strict_switch)
+                    self.fitted.strict_switch, self.fitted.bounds_tol)
         raw, channels = self.center.raw(f)
         mean, count = self.cc.before(key)
         mu = mean if self.sw.center else 0.0
@@ -413,7 +413,8 @@ class RcrmGuard(Guard):
         p = self.params
         if self.workspace is None:
             self.workspace = Workspace.around(obs.proprio[:3])
-        f = compute(action[None, :], self.hist, obs.proprio, self.workspace, p.gripper_min, 0)
+        f = compute(action[None, :], self.hist, obs.proprio, self.workspace, p.gripper_min, 0,
+                    bounds_tol=self.fitted.bounds_tol)
         hits = f.rule[0] > EPS
         if not hits.any():
             return action

@@ -1,0 +1,54 @@
+"""The bounds rule learns a backbone's clean overshoot: a policy that regresses its gripper onto +-1 commands 1.04 on
+clean chunks (robosuite clips it exactly as it clips 1.0), and a rule that fires on every clean chunk flags, and
+"repairs", every chunk of a clean episode (found on the ACT policy trained by scripts/learned_policy_recipe.sh)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from harness.guard.rcrm import RcrmGuard
+from harness.guard.rcrm.calibration import KIND, SCHEMA_VERSION, fit
+from harness.guard.rcrm.features import RULES, History, Workspace, compute
+from harness.guard.rcrm.params import RcrmParams
+from harness.params import parse_params
+
+PROPRIO = np.array([-0.21, 0.0, 1.17, 0, 0, 0, 0.04, -0.04])
+WS = Workspace.around(PROPRIO[:3])
+BOUNDS = RULES.index("bounds")
+
+
+def chunk(grip: float, x: float = 0.2) -> np.ndarray:
+    a = np.zeros((8, 7))
+    a[:, 0] = x
+    a[:, 6] = grip
+    return a
+
+
+def doc_of(grip: float) -> dict:
+    chunks = [{"step": 8 * i, "proprio": PROPRIO.tolist(), "actions": chunk(grip if i % 2 else -grip).tolist(),
+               "executed": 8} for i in range(30)]
+    return {"type": KIND, "schema_version": SCHEMA_VERSION, "episodes": [{"task_id": 0, "chunks": chunks}]}
+
+
+def center():
+    return RcrmGuard(parse_params(RcrmParams, {}, owner="rcrm")).center
+
+
+def test_the_bounds_rule_tolerates_exactly_the_clean_overshoot():
+    fitted = fit(doc_of(1.04), RcrmParams(), center())
+    assert fitted.bounds_tol is not None
+    assert np.isclose(fitted.bounds_tol[6], 0.04) and np.allclose(fitted.bounds_tol[:6], 0.0)
+    assert fitted.meta["clean_rule_hits"] == 0  # without the tolerance every clean action would hit the rule
+    assert "bounds_tolerance" in fitted.describe()
+    at = lambda a: compute(a, History(), PROPRIO, WS, 0.5, 4, bounds_tol=fitted.bounds_tol).rule[:, BOUNDS]  # noqa: E731
+    assert not at(chunk(1.04)).any()  # what the clean chunks did
+    assert np.allclose(at(chunk(1.5)), 0.46)  # beyond it the rule measures the excess past the tolerance
+    assert np.allclose(at(chunk(1.0, x=1.2)), 0.2)  # an axis that never overshot clean stays exact
+    # Without a calibration (or with one that never overshot) the rule is exact, as before.
+    exact = compute(chunk(1.04), History(), PROPRIO, WS, 0.5, 4).rule[:, BOUNDS]
+    assert np.allclose(exact, 0.04)
+
+
+def test_a_backbone_that_never_overshoots_keeps_the_exact_rule():
+    fitted = fit(doc_of(1.0), RcrmParams(), center())
+    assert fitted.bounds_tol is None and "bounds_tolerance" not in fitted.describe()
