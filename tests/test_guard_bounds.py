@@ -52,3 +52,21 @@ def test_the_bounds_rule_tolerates_exactly_the_clean_overshoot():
 def test_a_backbone_that_never_overshoots_keeps_the_exact_rule():
     fitted = fit(doc_of(1.0), RcrmParams(), center())
     assert fitted.bounds_tol is None and "bounds_tolerance" not in fitted.describe()
+
+
+def test_a_weak_clean_gripper_command_lowers_the_gripper_threshold_and_stays_a_close():
+    from harness.guard.rcrm.repair import admissible
+
+    doc = doc_of(1.0)
+    doc["episodes"][0]["chunks"][3]["actions"][1][6] = 0.32  # on its way from open to close, as ACT switches
+    fitted = fit(doc, RcrmParams(gripper_min=0.5), center())
+    assert np.isclose(fitted.gripper_min, 0.32) and fitted.meta["clean_rule_hits"] == 0
+    assert fitted.describe()["gripper_min"] == 0.32
+    gi = RULES.index("gripper_invalid")
+    weak = chunk(-1.0)
+    weak[1:, 6] = [0.32, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+    assert not compute(weak, History(), PROPRIO, WS, fitted.gripper_min, 4).rule[:, gi].any()
+    assert compute(weak, History(), PROPRIO, WS, 0.5, 4).rule[1, gi] > 0  # the parameter alone flags it
+    # and the repair keeps it what robosuite reads it as, a close, where the parameter made it the open before it
+    assert admissible(weak, -1.0, fitted.gripper_min)[1, 6] > 0 and admissible(weak, -1.0, 0.5)[1, 6] < 0
+    assert fit(doc_of(1.0), RcrmParams(gripper_min=0.5), center()).gripper_min is None

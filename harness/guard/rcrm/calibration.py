@@ -93,6 +93,7 @@ class Fitted:
     dwell: int = 4
     strict_switch: bool = False
     bounds_tol: np.ndarray | None = None  # per axis: how far past [-1, 1] clean chunks went (None: not at all)
+    gripper_min: float | None = None  # the weakest clean gripper command, when weaker than the parameter's
     meta: dict[str, Any] = field(default_factory=dict)
 
     def describe(self) -> dict[str, Any]:
@@ -101,6 +102,8 @@ class Fitted:
             out["workspace"] = self.workspace.as_dict()
         if self.bounds_tol is not None:
             out["bounds_tolerance"] = [round(float(x), 4) for x in self.bounds_tol]
+        if self.gripper_min is not None:
+            out["gripper_min"] = round(self.gripper_min, 4)
         if self.calibrated:
             out.update({k: self.meta[k] for k in ("digest", "suite", "backbone", "episodes", "chunks") if k in self.meta})
             assert self.chunk_ref is not None
@@ -219,6 +222,21 @@ def _clean_overshoot(episodes: list[dict[str, Any]]) -> np.ndarray | None:
     return worst if (worst > 0).any() else None
 
 
+def _clean_gripper_min(episodes: list[dict[str, Any]], gripper_min: float) -> float | None:
+    """The weakest finite, non-zero gripper command of the clean chunks when it is weaker than `gripper_min`, else
+    None. robosuite reads only the gripper's sign; a learned policy that regresses onto +-1 passes through small
+    values when it switches (0.32 on the way to close), and holding the previous sign there opens a closing
+    gripper for a step: the rule must stay silent on what the backbone does clean."""
+    weakest = float("inf")
+    for ep in episodes:
+        for ch in ep["chunks"]:
+            g = np.abs(np.asarray(ch["actions"], dtype=np.float64)[:, 6])
+            g = g[np.isfinite(g) & (g > 0)]
+            if g.size:
+                weakest = min(weakest, float(g.min()))
+    return weakest if weakest < gripper_min else None
+
+
 def fit(data: dict[str, Any], params: Any, center: RewardCenter) -> Fitted:
     """Replay the clean episodes under `params` (and the reward center's channels) into a `Fitted` calibration.
     Sets `center.heur_scales`."""
@@ -235,14 +253,16 @@ def fit(data: dict[str, Any], params: Any, center: RewardCenter) -> Fitted:
     workspace = Workspace(allt.min(axis=0) - params.workspace_margin, allt.max(axis=0) + params.workspace_margin)
 
     tol = _clean_overshoot(episodes)
-    replayed = [(ep, _episode_features(ep, workspace, params.gripper_min, dwell, False, tol)) for ep in episodes]
+    clean_gmin = _clean_gripper_min(episodes, params.gripper_min)
+    gmin = params.gripper_min if clean_gmin is None else clean_gmin
+    replayed = [(ep, _episode_features(ep, workspace, gmin, dwell, False, tol)) for ep in episodes]
     heur = np.vstack([f.heur for _, chunks in replayed for _, f in chunks])
     late = int((heur[:, BINARY[0]] > 0).sum())
     # A backbone seen to never switch its gripper late in a chunk (over enough actions to say so) gets the strict
     # reversal rule; one that does switch late keeps only the heuristic evidence.
     strict = late == 0 and len(heur) >= STRICT_MIN_ACTIONS
     if strict:
-        replayed = [(ep, _episode_features(ep, workspace, params.gripper_min, dwell, True, tol)) for ep in episodes]
+        replayed = [(ep, _episode_features(ep, workspace, gmin, dwell, True, tol)) for ep in episodes]
     scales = np.quantile(heur, 0.95, axis=0)
     for j in BINARY:
         freq = (float((heur[:, j] > 0).sum()) + 1.0) / (len(heur) + 2.0)
@@ -305,5 +325,6 @@ def fit(data: dict[str, Any], params: Any, center: RewardCenter) -> Fitted:
         dwell=dwell,
         strict_switch=strict,
         bounds_tol=tol,
+        gripper_min=clean_gmin,
         meta=meta,
     )

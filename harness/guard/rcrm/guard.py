@@ -97,6 +97,12 @@ class RcrmGuard(Guard):
             return "failure predictor"
         return "clean p-value" if self.fitted.calibrated else "rules"
 
+    @property
+    def gripper_min(self) -> float:
+        """The weakest valid gripper command: the parameter, or the calibration's weaker clean one."""
+        g = self.fitted.gripper_min
+        return self.params.gripper_min if g is None else g
+
     def load(self, calibration_path: str | None) -> None:
         self.center.neural = load_model(self.params.neural, "neural")
         self.center.value = load_model(self.params.value, "value")
@@ -212,7 +218,7 @@ class RcrmGuard(Guard):
     def _evaluate(self, chunk: np.ndarray, proprio: np.ndarray, key: str) -> Eval:
         p = self.params
         self.evaluations += 1
-        f = compute(chunk, self.hist, proprio, self.workspace, p.gripper_min, self.fitted.dwell,
+        f = compute(chunk, self.hist, proprio, self.workspace, self.gripper_min, self.fitted.dwell,
                     self.fitted.strict_switch, self.fitted.bounds_tol)
         raw, channels = self.center.raw(f)
         mean, count = self.cc.before(key)
@@ -281,7 +287,7 @@ class RcrmGuard(Guard):
         # real plan, so it must not outbid a vote).
         cands: list[Candidate] = []
         if sw.project and ev.rule_hits.any():
-            pj = project(ev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, obs.proprio[:3])
+            pj = project(ev.feats, self.hist, self.workspace, self.gripper_min, self.fitted.dwell, obs.proprio[:3])
             cands.append(self._candidate("project", pj, obs.proprio, key, 0))
         best = min(cands, key=Candidate.order) if cands else None
         queries = 0
@@ -309,7 +315,8 @@ class RcrmGuard(Guard):
                 cands.append(voted)
                 vev = voted.ev
                 if sw.project and vev.rule_hits.any():
-                    pj = project(vev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, obs.proprio[:3])
+                    pj = project(vev.feats, self.hist, self.workspace, self.gripper_min, self.fitted.dwell,
+                                 obs.proprio[:3])
                     cands.append(self._candidate(f"vote{len(samples)}+project", pj, obs.proprio, key, queries))
                 best = min(cands, key=Candidate.order)
         if sw.plan and p.repair == "vote" and self._want_more(ev, best) and queries == 0:
@@ -361,7 +368,7 @@ class RcrmGuard(Guard):
                 requery: Requery) -> tuple[int, list[Candidate], dict[str, Any]]:
         """A search repair (`repair=` other than vote) within the step's query budget and `max_evals` evaluations."""
         p = self.params
-        safe = lambda c: admissible(c, self.hist.grip, p.gripper_min)  # noqa: E731
+        safe = lambda c: admissible(c, self.hist.grip, self.gripper_min)  # noqa: E731
 
         def score(c: np.ndarray) -> tuple[tuple[float, float], Eval]:
             ev = self._evaluate(c, proprio, key)
@@ -381,7 +388,7 @@ class RcrmGuard(Guard):
 
     def _candidate(self, name: str, chunk: np.ndarray, proprio: np.ndarray, key: str, queries: int) -> Candidate:
         """A repair's proposal, made admissible (finite, inside the bounds, a valid gripper command), then scored."""
-        safe = admissible(chunk, self.hist.grip, self.params.gripper_min)
+        safe = admissible(chunk, self.hist.grip, self.gripper_min)
         return Candidate(name, self._evaluate(safe, proprio, key), queries)
 
     def _plan(self, base: Eval, proprio: np.ndarray, key: str) -> np.ndarray | None:
@@ -390,9 +397,9 @@ class RcrmGuard(Guard):
         planned = plan_fallback(base.feats, base.suspicious)
         if planned is None:
             return None
-        pev = self._evaluate(admissible(planned, self.hist.grip, p.gripper_min), proprio, key)
+        pev = self._evaluate(admissible(planned, self.hist.grip, self.gripper_min), proprio, key)
         if self.sw.project and pev.rule_hits.any():
-            return project(pev.feats, self.hist, self.workspace, p.gripper_min, self.fitted.dwell, proprio[:3])
+            return project(pev.feats, self.hist, self.workspace, self.gripper_min, self.fitted.dwell, proprio[:3])
         return pev.chunk
 
     def _want_more(self, ev: Eval, best: Candidate | None) -> bool:
@@ -413,13 +420,13 @@ class RcrmGuard(Guard):
         p = self.params
         if self.workspace is None:
             self.workspace = Workspace.around(obs.proprio[:3])
-        f = compute(action[None, :], self.hist, obs.proprio, self.workspace, p.gripper_min, 0,
+        f = compute(action[None, :], self.hist, obs.proprio, self.workspace, self.gripper_min, 0,
                     bounds_tol=self.fitted.bounds_tol)
         hits = f.rule[0] > EPS
         if not hits.any():
             return action
-        fixed = admissible(project(f, self.hist, self.workspace, p.gripper_min, 0, obs.proprio[:3]), self.hist.grip,
-                           p.gripper_min)[0]
+        fixed = admissible(project(f, self.hist, self.workspace, self.gripper_min, 0, obs.proprio[:3]), self.hist.grip,
+                           self.gripper_min)[0]
         step = int(obs.step)
         self._intervened(step, "action", 1)
         self._log({
@@ -461,7 +468,7 @@ class RcrmGuard(Guard):
             return chunk
         samples = [np.asarray(chunk, dtype=np.float64)] + [np.asarray(requery(), dtype=np.float64) for _ in range(n)]
         self.budget.spend(step, n)
-        out = admissible(vote(samples), self.hist.grip, self.params.gripper_min)
+        out = admissible(vote(samples), self.hist.grip, self.gripper_min)
         changed = changed_rows(chunk, out)
         if not changed:
             return chunk
