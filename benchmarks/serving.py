@@ -142,7 +142,7 @@ def main() -> None:
     p.add_argument("--skip", default="", help="comma-separated: runs, curve")
     args = p.parse_args()
     skip = set(filter(None, args.skip.split(",")))
-    from tests.test_backbone_lerobot import save_policy
+    from tests.lerobot_policies import save_policy
 
     tmp = Path(tempfile.mkdtemp(prefix="rcrm-serving-bench-"))
     folder = save_policy(tmp / "act", "act")

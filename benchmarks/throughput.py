@@ -73,7 +73,8 @@ def _probe_micro() -> dict[str, float]:
 
 def _probe_naive(config_json: str, episodes: int) -> dict[str, Any]:
     from harness.config import RunConfig
-    from harness.worker import EpisodeRunner, EpisodeSpec
+    from harness.plan import EpisodeSpec
+    from harness.worker import EpisodeRunner
 
     os.environ["RCRM_HARNESS_RESET"] = "hard"
     config = RunConfig(**json.loads(config_json), render="every-step")
@@ -92,7 +93,8 @@ def _probe_floor(config_json: str, episodes: int) -> dict[str, Any]:
     the renders that were consumed, nothing else) plus the backbone's time is the floor; the episode wall time
     around it is what the harness adds (reset, observations, policy stack)."""
     from harness.config import RunConfig
-    from harness.worker import EpisodeRunner, EpisodeSpec
+    from harness.plan import EpisodeSpec
+    from harness.worker import EpisodeRunner
 
     config = RunConfig(**json.loads(config_json))
     runner = EpisodeRunner(config, "floor", None)
@@ -109,7 +111,8 @@ def _probe_floor(config_json: str, episodes: int) -> dict[str, Any]:
 
 def _probe_memory(config_json: str, episodes: int) -> dict[str, Any]:
     from harness.config import RunConfig
-    from harness.worker import EpisodeRunner, EpisodeSpec
+    from harness.plan import EpisodeSpec
+    from harness.worker import EpisodeRunner
 
     config = RunConfig(**json.loads(config_json))
     runner = EpisodeRunner(config, "memory", None)
@@ -150,14 +153,15 @@ def _config(backbone: str, opts: tuple, episodes: int, workers: int, max_steps: 
 
 def _harness(config_kw: dict[str, Any], env: dict[str, str] | None = None) -> dict[str, Any]:
     from harness.config import RunConfig
-    from harness.runner import LocalExecutor, plan
+    from harness.executors import make_executor
+    from harness.plan import plan
 
     config = RunConfig(**config_kw)
     saved = {k: os.environ.get(k) for k in (env or {})}
     os.environ.update(env or {})
     arrivals: list[tuple[float, Any]] = []
     try:
-        executor = LocalExecutor(config, "bench", tempfile.mkdtemp(prefix="rcrm-bench-"))
+        executor = make_executor(config, "bench", tempfile.mkdtemp(prefix="rcrm-bench-"))
         start = time.monotonic()
         executor.run(plan(config), lambda r: arrivals.append((time.monotonic(), r)))
     finally:
@@ -185,7 +189,7 @@ def _camera_backbone(folder: Path) -> tuple[str, tuple, str]:
         import torch  # noqa: F401
     except ImportError:
         return "bench-cam", (), "bench-cam (benchmarks/bench_backbone.py: LeRobot is not installed here)"
-    from tests.test_backbone_lerobot import save_policy
+    from tests.lerobot_policies import save_policy
 
     save_policy(folder, "act")
     return ("lerobot", (("n_action_steps", "8"), ("path", str(folder))),

@@ -130,6 +130,11 @@ class Backbone(abc.ABC):
         return None
 
     @classmethod
+    def check_params(cls, params: Any) -> None:
+        """Checked in the parent before anything is written (a checkpoint exists, options agree); raise `UsageError`
+        naming the fix. Default: nothing beyond what `Params` itself checks."""
+
+    @classmethod
     def suite_facts(cls, params: Any, suite: str) -> dict[str, Any]:
         """What this backbone fixes for a suite before episode one (OpenVLA-OFT: the statistics key it
         un-normalises with); checked in the parent, written into the manifest's protocol and every record. Raise

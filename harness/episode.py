@@ -24,10 +24,8 @@ import numpy as np
 
 from harness.backbone import ACTION_DIM, DUMMY_ACTION, BackboneSpec, EpisodeContext, Observation
 from harness.env import TaskEnv
-from harness.policy import BackboneLayer, Layer, Query
-from harness.stress_layers import StressLayer
-from harness.guard.base import GuardLayer
-from stress.base import SimStressor
+from harness.policy import BackboneLayer, EpisodeReports, Layer, Query
+from harness.stressor import SimStressor
 
 WAIT_STEPS = 10  # OFT run_libero_eval.py: num_steps_wait = 10
 ACTION_LOW = -1.0
@@ -116,7 +114,7 @@ def run_episode(
     layers = policy.layers()
     backbone_layer = layers[-1]
     assert isinstance(backbone_layer, BackboneLayer)
-    has_guard = any(isinstance(layer, GuardLayer) for layer in layers)
+    watched = any(layer.watches_steps for layer in layers)
     cameras = tuple(dict.fromkeys(spec.cameras + extra_cameras))
     every_step = render == "every-step" or on_frame is not None or on_step is not None
     privileged = spec.privileged
@@ -163,13 +161,13 @@ def run_episode(
                 chunk = policy.act(obs, Query(step=steps, number=0))
                 queries += 1
                 queue.extend(chunk)
-            elif has_guard:
+            elif watched:
                 obs = step_obs(steps)
             if on_step is not None and seen is None:
                 seen = env.observation(steps, cameras, privileged)
             phase = "step"
             action = queue.popleft()
-            if has_guard:
+            if watched:
                 action = policy.before_execute(action, obs)
             action, outside = check_action(action, action_bounds)
             out_of_bounds += int(outside)
@@ -181,7 +179,7 @@ def run_episode(
             steps += 1
             if on_frame is not None:
                 on_frame(steps, {"frame": env.frame(video_camera), "step": steps})
-            if has_guard:
+            if watched:
                 policy.observe(action, step_obs(steps))
             if done:
                 success = True
@@ -204,14 +202,10 @@ def run_episode(
                     success = False
                     error = {"type": type(exc).__name__, "message": str(exc)[:2000], "phase": "sim-restore",
                              "where": _where(exc)}
-    stress: list[dict[str, Any]] = []
-    guard: dict[str, Any] | None = None
+    reports = EpisodeReports()
     for layer in layers:
-        if isinstance(layer, StressLayer):
-            stress.extend(layer.report())
-        elif isinstance(layer, GuardLayer):
-            guard = _safe_report(layer)
-    stress.extend(s.report() for s in sim_stressors)
+        layer.add_report(reports)
+    reports.stress.extend(s.report() for s in sim_stressors)
     executed_arr = np.array(executed, dtype=np.float64).reshape(-1, ACTION_DIM)
     return EpisodeOutcome(
         success=success,
@@ -226,17 +220,10 @@ def run_episode(
         backbone_s=backbone_layer.backbone_seconds,
         out_of_bounds_actions=out_of_bounds,
         channel_redraws=backbone_layer.redraws,
-        stress=stress,
-        guard=guard,
+        stress=reports.stress,
+        guard=reports.guard,
         proposals=list(backbone_layer.proposals),
     )
-
-
-def _safe_report(layer: GuardLayer) -> dict[str, Any]:
-    try:
-        return layer.report()
-    except Exception as exc:  # noqa: BLE001
-        return {"name": layer.guard.name, "report_error": f"{type(exc).__name__}: {exc}"}
 
 
 def _where(exc: BaseException) -> str:

@@ -39,14 +39,40 @@ def _env_for(backend: str) -> dict[str, str]:
     return env
 
 
+# Probes started ahead of `ensure_gl` (`start_probe`), by backend.
+_started: dict[str, subprocess.Popen] = {}
+
+
+def _spawn_probe(backend: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-c", _PROBE], env=_env_for(backend), stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True)
+
+
+def start_probe(candidates: tuple[str, ...] = CANDIDATES) -> None:
+    """Start the probe of the backend `ensure_gl` will try first, so that it runs while the caller does its own
+    start-up (building the registry takes as long); `ensure_gl` then only collects the answer."""
+    if os.environ.get(CHECKED_ENV) and os.environ.get("MUJOCO_GL"):
+        return
+    backend = os.environ.get("MUJOCO_GL") or candidates[0]
+    if backend not in _started:
+        try:
+            _started[backend] = _spawn_probe(backend)
+        except OSError:
+            pass  # `probe` tries again and says no
+
+
 def probe(backend: str, timeout: float = 60.0) -> bool:
     try:
-        out = subprocess.run(
-            [sys.executable, "-c", _PROBE], env=_env_for(backend), capture_output=True, text=True, timeout=timeout
-        )
-    except (OSError, subprocess.TimeoutExpired):
+        proc = _started.pop(backend, None) or _spawn_probe(backend)
+    except OSError:
         return False
-    return out.returncode == 0 and "ok" in out.stdout
+    try:
+        stdout, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        return False
+    return proc.returncode == 0 and "ok" in stdout
 
 
 def ensure_gl(candidates: tuple[str, ...] = CANDIDATES) -> str:

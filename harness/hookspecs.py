@@ -52,7 +52,7 @@ def register_backbones(register: Register) -> None:
 
 @hookspec
 def register_stressors(register: Register) -> None:
-    """Register stressor classes (subclasses of one channel base in `stress.base`).
+    """Register stressor classes (subclasses of one channel base in `harness.stressor`).
 
     Besides name, version and `Params`, a stressor declares `severities`: a table mapping each level 0..5 to
     parameter values, with level 0 the identity. The registry parses every level through `Params`, so a table that

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -37,6 +37,9 @@ class Layer:
     """Pass-through base; subclasses override what their channel needs."""
 
     kind = "layer"
+    # True for a layer that looks at every executed step (`before_execute`, `observe`): the loop then builds the
+    # step's observation for it even between queries. A guard does; stress layers act only at queries.
+    watches_steps = False
 
     def __init__(self, inner: "Layer | None") -> None:
         self.inner = inner
@@ -55,6 +58,10 @@ class Layer:
     def observe(self, action: np.ndarray, obs: Observation) -> None:
         if self.inner is not None:
             self.inner.observe(action, obs)
+
+    def add_report(self, reports: "EpisodeReports") -> None:
+        """Put what this layer did this episode into `reports` (the episode loop asks every layer, outermost
+        first); default: nothing to report."""
 
     def layers(self) -> list["Layer"]:
         """This layer and every layer inside it, outermost first."""
@@ -164,3 +171,11 @@ class ReportingLayer(Layer):
 
     def report(self) -> Any:
         return None
+
+
+@dataclass
+class EpisodeReports:
+    """What the layers of one episode report for its record: stressor entries, and the guard's report."""
+
+    stress: list[dict[str, Any]] = field(default_factory=list)
+    guard: dict[str, Any] | None = None

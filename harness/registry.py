@@ -37,7 +37,7 @@ from harness.guard.base import Guard
 from harness.params import parse_params, validate_defaults
 from harness.reach import check_inputs
 from harness.suite import Suite
-from stress.base import CHANNEL_BASES, SEVERITIES, Stressor
+from harness.stressor import CHANNEL_BASES, SEVERITIES, Stressor
 
 PLUGINS_ENV = "RCRM_HARNESS_PLUGINS"
 KINDS = ("suite", "backbone", "stressor", "guard")
@@ -167,7 +167,7 @@ def check_extension(kind: str, cls: Any) -> None:
     if kind == "stressor":
         channel = getattr(cls, "channel", None)
         if channel not in CHANNEL_BASES or not issubclass(cls, CHANNEL_BASES[channel]):
-            raise TypeError(f"stressor '{name}' must subclass one channel base of stress.base")
+            raise TypeError(f"stressor '{name}' must subclass one channel base of harness.stressor")
         table = getattr(cls, "severities", {})
         if sorted(table) != list(SEVERITIES):
             raise TypeError(f"stressor '{name}' severities must map each level 0..5 (got {sorted(table)})")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from harness import plots
 from harness.report_blocks import (
@@ -27,10 +27,8 @@ from harness.report_blocks import (
     pvalue,
     rate_cell,
 )
+from harness.report_data import RunData
 from harness.video import video_path
-
-if TYPE_CHECKING:
-    from harness.report import RunData
 
 ARMS = ("unguarded", "guarded")
 

@@ -26,7 +26,8 @@ from harness.reach import DOES_NOT_REACH, condition_reach, warning_lines
 from harness.records import EpisodeRecord, RecordError, read_records, write_json_atomic
 from harness.registry import Registry
 from harness.shared_model import SharedModel, gpu_count, start_shared_model, uses_shared_model
-from harness.runner import RunAborted, finalize_records, final_records, make_executor, pending, plan
+from harness.executors import RunAborted, make_executor
+from harness.plan import finalize_records, final_records, pending, plan
 from harness.summary import summarize
 
 RESULTS_ROOT = Path("results")
@@ -46,13 +47,9 @@ def check_backbone(resolved: Resolved) -> None:
     missing = cls.available()
     if missing:
         raise UsageError(f"backbone '{cls.name}' cannot load here: {missing}")
-    check = getattr(cls, "check_params", None)
-    if check is not None:
-        check(resolved.backbone_params)
+    cls.check_params(resolved.backbone_params)
     if resolved.guard_entry is not None:
-        gcheck = getattr(resolved.guard_entry.cls, "check_params", None)
-        if gcheck is not None:
-            gcheck(resolved.guard_params, resolved.config.calibration)
+        resolved.guard_entry.cls.check_params(resolved.guard_params, resolved.config.calibration)
 
 
 def check_writable_dir(path: Path, flag: str = "--out", given: Path | None = None) -> None:
@@ -163,6 +160,8 @@ def execute(
     if not (run_dir / "manifest.json").exists():
         write_json_atomic(run_dir / "manifest.json", manifest)
     todo = pending(config, existing)
+    executor = make_executor(config, run_id, str(run_dir))
+    executor.start(todo)  # workers load and build their first envs while the rest of start-up runs
     total = len(plan(config))
     records_path = run_dir / "records.jsonl"
     print(
@@ -173,13 +172,13 @@ def execute(
     )
     for line in warning_lines(reach):
         print(line, file=sys.stderr)
-    if config.guard == "rcrm":
-        print(f"rcrm-harness: RCRM-Guard calibration: {calibration_label(config.calibration)}", file=sys.stderr)
+    note = resolved.guard_entry.cls.calibration_note(config.calibration) if resolved.guard_entry else None
+    if note:
+        print(f"rcrm-harness: {note}", file=sys.stderr)
     warn_calibration_overlap(resolved, suite.name)
     from harness.records import RecordWriter
 
     bar = Progress(total=len(todo), enabled=progress, arms=config.arms)
-    executor = make_executor(config, run_id, str(run_dir))
     aborted: str | None = None
     with RecordWriter(records_path) as writer, _stopping(shared):
 
@@ -255,14 +254,3 @@ def warn_calibration_overlap(resolved: Resolved, suite: str) -> int:
               f"data and are marked calibration_overlap in the records. Calibrate on fresh placements "
               f"(`rcrm-harness calibrate --init fresh:10`) or evaluate on other init states.", file=sys.stderr)
     return len(overlap)
-
-
-def calibration_label(path: str | None) -> str:
-    from harness.guard.rcrm.shipped import SHIPPED_DIR
-
-    if path is None:
-        return "none (rule channel only; `rcrm-harness calibrate` writes one)"
-    if Path(path).parent == SHIPPED_DIR:
-        return (f"shipped with rcrm-harness ({Path(path).name}: clean fresh placements, none of the official init "
-                f"states; --calibration none to drop it)")
-    return path

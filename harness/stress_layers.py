@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 
 from harness.backbone import EpisodeContext, Observation
-from harness.policy import Layer, Query, ReportingLayer, as_chunk
-from stress.base import ActionStressor, InstructionStressor, ObservationStressor, Stressor
+from harness.policy import EpisodeReports, Layer, Query, ReportingLayer, as_chunk
+from harness.stressor import ActionStressor, InstructionStressor, ObservationStressor, Stressor
 
 
 class StressLayer(ReportingLayer):
@@ -37,6 +37,9 @@ class StressLayer(ReportingLayer):
 
     def report(self) -> list[dict[str, Any]]:
         return [s.report() for s in self.stressors]
+
+    def add_report(self, reports: EpisodeReports) -> None:
+        reports.stress.extend(self.report())
 
     def label(self) -> str:
         return f"{type(self).__name__} {'+'.join(s.name for s in self.stressors)}"

@@ -57,7 +57,7 @@ def summarize(
 ) -> dict[str, Any]:
     """Per (stress condition, arm) counts and Wilson intervals, per task; paired statistics where both arms exist.
 
-    `records` are the final records (`harness.runner.final_records`). The bootstrap of each condition draws from
+    `records` are the final records (`harness.plan.final_records`). The bootstrap of each condition draws from
     `keyed_generator(BOOTSTRAP_KEY, seed, stress_id)`, so the same records always give the same summary.
     """
     by_condition: dict[str, list[EpisodeRecord]] = defaultdict(list)

@@ -10,7 +10,6 @@ import dataclasses
 import os
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +20,8 @@ from harness.config import Resolved, RunConfig, StressCondition, resolve
 from harness.env import TaskEnv
 from harness.episode import WAIT_STEPS, EpisodeOutcome, actions_digest, run_episode
 from harness.guard.base import GuardLayer
-from harness.init_source import OFFICIAL, FreshPlacement, init_key, init_token, placement
+from harness.init_source import OFFICIAL, FreshPlacement, init_key, placement
+from harness.plan import EpisodeSpec, pair_key
 from harness.policy import BackboneLayer, Layer
 from harness.reach import UNKNOWN, condition_reach
 from harness.records import EpisodeRecord
@@ -30,28 +30,7 @@ from harness.registry import build_registry
 from harness.stress_layers import build_stack
 from harness.demos.recorder import DEMO_CAMERAS, DemoRecorder, demo_path
 from harness.video import EpisodeVideo, video_path
-from stress.base import SimStressor, Stressor
-
-
-@dataclass(frozen=True)
-class EpisodeSpec:
-    """One planned episode. `index` is its place in the run's plan (the final order of records.jsonl)."""
-
-    index: int
-    task_id: int
-    init_index: int
-    arm: str
-    stress_id: str
-    attempt: int = 1
-
-    @property
-    def key(self) -> tuple[int, int, str, str]:
-        return (self.task_id, self.init_index, self.stress_id, self.arm)
-
-
-def pair_key(suite: str, task_id: int, init_index: int, seed: int, stress_id: str, init_source: str = OFFICIAL,
-             init_seed: int | None = None) -> str:
-    return f"{suite}|t{task_id}|{init_token(init_source, init_index, init_seed)}|s{seed}|{stress_id}"
+from harness.stressor import SimStressor, Stressor
 
 
 class EpisodeRunner:
@@ -92,6 +71,18 @@ class EpisodeRunner:
         self.env_constructions += 1
         self.envs[task_id] = env
         return env
+
+    def prepare(self, task_id: int) -> float:
+        """Build the task's env ahead of its episode; the seconds it took (0 when warm). A failure is left to `run`,
+        which makes it the episode's record."""
+        if task_id in self.envs:
+            return 0.0
+        started = time.perf_counter()
+        try:
+            self.env_for(task_id)
+        except Exception:  # noqa: BLE001 - recorded by `run`, which tries again
+            pass
+        return time.perf_counter() - started
 
     def close(self) -> None:
         for env in self.envs.values():
@@ -226,7 +217,7 @@ class EpisodeRunner:
             backbone_name=self.backbone.name,
             backbone_version=self.backbone.version,
             privileged=bool(self.spec.privileged or (guarded and self.guard.privileged)),
-            guard=guard_label(self.guard.name, self.guard.params) if guarded else None,
+            guard=self.guard.record_label(self.guard.params) if guarded else None,
             trajectory=trajectory,
             calibration_overlap=self._calibration_overlap(spec),
             backbone_facts=self.backbone_facts,
@@ -262,12 +253,6 @@ def calibration_episodes(resolved: Resolved) -> frozenset[str]:
     if resolved.guard_entry is None or not resolved.config.calibration:
         return frozenset()
     return frozenset(resolved.guard_entry.cls.calibration_episodes(resolved.config.calibration))
-
-
-def guard_label(name: str, params: Any) -> str:
-    """The record's `guard` field: the guard's name, with `:variant` when its parameters name one."""
-    variant = getattr(params, "variant", None)
-    return f"{name}:{variant}" if variant else name
 
 
 def build_record(

@@ -1,1 +1,1 @@
-"""Stressors: the channel bases (`stress.base`) and the built-in stressors."""
+"""Stressors: the built-in stressors (their channel bases are `harness.stressor`; `stress.base` re-exports them)."""

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from harness.backbone import DUMMY_ACTION
-from stress.base import ActionStressor
+from harness.stressor import ActionStressor
 
 LOW, HIGH = -1.0, 1.0
 ARM_AXES = (0, 1, 2, 3, 4, 5)

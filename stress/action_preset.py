@@ -31,7 +31,7 @@ from stress.action import (
 )
 from stress.action_common import ARM_AXES, deliver
 from stress.action_systematic import ActionBias, ActionDelay, ActionScale, BiasParams, DelayParams, ScaleParams
-from stress.base import ActionStressor, severity_table
+from harness.stressor import ActionStressor, severity_table
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ import numpy as np
 
 from harness.params import param
 from stress.action_common import StepActionStressor
-from stress.base import severity_table
+from harness.stressor import severity_table
 
 
 @dataclass(frozen=True)

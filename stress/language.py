@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from harness.params import param
-from stress.base import InstructionStressor, severity_table
+from harness.stressor import InstructionStressor, severity_table
 
 # Increasingly misleading: from harmless chatter to a competing goal in the same scene vocabulary.
 SUFFIXES = (

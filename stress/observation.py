@@ -14,7 +14,7 @@ import numpy as np
 from harness.backbone import Observation
 from harness.params import param
 from harness.proprio import proprio_from_robot
-from stress.base import ObservationStressor, severity_table
+from harness.stressor import ObservationStressor, severity_table
 from stress.observation_common import ImageStressor, camera_param, to_uint8
 from stress.sim_common import axis_angle_quat, quat_mul
 

@@ -7,7 +7,7 @@ import numpy as np
 from harness.backbone import CAMERAS, Observation
 from harness.params import param
 from harness.reach import camera_inputs
-from stress.base import ObservationStressor
+from harness.stressor import ObservationStressor
 
 CAMERA_CHOICES = (*CAMERAS, "both")
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from harness.params import param
 from harness.rng import keyed_generator
-from stress.base import severity_table
+from harness.stressor import severity_table
 from stress.observation_common import ImageStressor, camera_param
 
 

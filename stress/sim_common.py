@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from stress.base import SimStressor
+from harness.stressor import SimStressor
 
 
 def object_id(model: Any, kind: str, name: str) -> int:

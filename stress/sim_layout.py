@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from harness.params import param
-from stress.base import severity_table
+from harness.stressor import severity_table
 from stress.sim_common import RecordingSimStressor, body_name, contact_depths, forward, new_penetration, object_id
 
 FREE_JOINT = 0  # mujoco.mjtJoint.mjJNT_FREE

@@ -14,7 +14,7 @@ import numpy as np
 from harness.backbone import CAMERAS
 from harness.params import param
 from harness.reach import camera_inputs
-from stress.base import severity_table
+from harness.stressor import severity_table
 from stress.sim_common import RecordingSimStressor, axis_angle_quat, object_id, quat_mul, rotate, unit_vector
 
 

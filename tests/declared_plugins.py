@@ -8,7 +8,7 @@ import numpy as np
 
 from harness.backbone import DUMMY_ACTION, Backbone, BackboneSpec, Observation
 from harness.hookspecs import hookimpl
-from stress.base import ObservationStressor, severity_table
+from harness.stressor import ObservationStressor, severity_table
 
 
 class WristOnly(Backbone):

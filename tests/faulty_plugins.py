@@ -21,6 +21,7 @@ class FaultParams:
     init: int = param(-1, lo=-1, hi=49, help="only in this init state (-1: every episode)")
     marker_dir: str = param("", help="crash-once: a folder where the first crash leaves a marker")
     slow_s: float = param(0.0, lo=0.0, hi=60.0, help="sleep this long at every query (for kill tests)")
+    privileged: bool = param(False, help="declare the backbone privileged (what crash records must repeat)")
 
 
 class _Faulty(Backbone):
@@ -28,7 +29,7 @@ class _Faulty(Backbone):
     Params = FaultParams
 
     def spec(self) -> BackboneSpec:
-        return BackboneSpec(chunk_size=4, cameras=(), privileged=False, proprio=False)
+        return BackboneSpec(chunk_size=4, cameras=(), privileged=self.params.privileged, proprio=False)
 
     def reset(self, instruction: str, context: EpisodeContext) -> None:
         self.queries = 0

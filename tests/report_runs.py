@@ -23,7 +23,7 @@ from harness.config import RunConfig, resolve
 from harness.manifest import build_manifest
 from harness.records import EpisodeRecord, write_json_atomic, write_records_atomic
 from harness.registry import build_registry
-from harness.worker import pair_key
+from harness.plan import pair_key
 
 SUITE = "libero_spatial"
 

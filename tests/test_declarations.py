@@ -11,7 +11,7 @@ import pytest
 from harness.errors import UsageError
 from harness.reach import DOES_NOT_REACH, REACHES, UNKNOWN, backbone_reads, combine, reach
 from harness.registry import build_registry, check_extension
-from stress.base import ObservationStressor, severity_table
+from harness.stressor import ObservationStressor, severity_table
 from tests.conftest import run_cli
 
 PLUGIN = ("--plugin", "tests.declared_plugins")

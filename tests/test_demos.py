@@ -17,7 +17,7 @@ from harness.demos.export import IMAGE_KEYS, METADATA_FILE
 from harness.demos.recorder import DemoRecorder, demo_path, load_demo
 from harness.frames import check_resize, resize_frame
 from harness.records import read_records
-from harness.runner import final_records
+from harness.plan import final_records
 from plugins.lerobot_policy import LeRobotParams, LeRobotPolicy
 from tests.backbone_helpers import libero_observation
 from tests.conftest import run_cli
@@ -123,7 +123,7 @@ def test_resize_at_export_equals_resize_at_evaluation(spatial_suite, tmp_path):
 
 
 def _tiny_act(tmp_path: Path) -> Path:
-    from tests.test_backbone_lerobot import save_policy
+    from tests.lerobot_policies import save_policy
 
     return save_policy(tmp_path / "act", "act", size=SIZE)  # trained on SIZE x SIZE frames, as it is fed
 

@@ -17,7 +17,7 @@ import numpy as np
 from harness.backbone import Backbone, BackboneSpec, Observation
 from harness.hookspecs import hookimpl
 from harness.params import param
-from stress.base import ActionStressor
+from harness.stressor import ActionStressor
 
 OFFSETS = ((0, np.array([0.04, 0.0, -0.10]), -1.0), (48, np.array([0.04, 0.0, -0.10]), 1.0),
            (96, np.array([0.04, 0.0, -0.02]), 1.0), (160, np.array([0.04, 0.0, -0.02]), -1.0))

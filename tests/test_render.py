@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from harness.config import RunConfig, StressCondition
-from harness.worker import EpisodeRunner, EpisodeSpec
+from harness.plan import EpisodeSpec
+from harness.worker import EpisodeRunner
 from suites.lazy_cameras import predict_samples
 from tests import throughput_plugins as tp
 

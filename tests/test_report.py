@@ -15,7 +15,7 @@ from PIL import Image
 
 from harness.cli import main as cli_main
 from harness.records import read_records
-from harness.runner import final_records
+from harness.plan import final_records
 from harness.summary import summarize
 from tests.conftest import run_cli
 from tests.report_runs import (

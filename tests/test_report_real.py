@@ -10,7 +10,7 @@ import pytest
 
 from harness.commands.check import VERDICT_WORDS
 from harness.records import read_records
-from harness.runner import final_records
+from harness.plan import final_records
 from harness.stats import non_inferiority
 from harness.summary import summarize
 from tests.conftest import run_cli

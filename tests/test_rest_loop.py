@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from harness.records import read_records
-from harness.runner import final_records
+from harness.plan import final_records
 from tests.conftest import run_cli
 
 

@@ -10,7 +10,8 @@ from harness.backbone import DUMMY_ACTION, Observation, PrivilegedView
 from harness.config import RunConfig
 from harness.episode import WAIT_STEPS
 from harness.records import read_records
-from harness.worker import EpisodeRunner, EpisodeSpec
+from harness.plan import EpisodeSpec
+from harness.worker import EpisodeRunner
 from plugins.scripted import Scripted
 from tests.conftest import run_cli
 

@@ -8,7 +8,8 @@ from __future__ import annotations
 import pytest
 
 from harness.config import RunConfig
-from harness.worker import EpisodeRunner, EpisodeSpec
+from harness.plan import EpisodeSpec
+from harness.worker import EpisodeRunner
 from plugins.scripted import articulation as art
 from plugins.scripted.goals import Subgoal
 from plugins.scripted.order import current_goal

@@ -13,7 +13,8 @@ from harness.batching import MicroBatcher
 from harness.records import read_records
 from tests.backbone_helpers import libero_observation
 from tests.conftest import run_cli
-from tests.test_backbone_lerobot import CONTEXT, loaded, save_policy
+from tests.lerobot_policies import save_policy
+from tests.test_backbone_lerobot import CONTEXT, loaded
 
 
 @pytest.fixture(scope="module")

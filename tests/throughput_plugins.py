@@ -20,7 +20,7 @@ import numpy as np
 from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
 from harness.hookspecs import hookimpl
 from harness.params import param
-from stress.base import ObservationStressor, SimStressor
+from harness.stressor import ObservationStressor, SimStressor
 
 DIGESTS_ENV = "RCRM_TEST_DIGESTS"
 RECEIVED: list[tuple[str, int, str, str]] = []  # (who, step, camera, digest)

@@ -21,6 +21,7 @@ import sys
 from pathlib import Path
 
 from harness.commands.collection import add_collection_options, execute_run, forwarded_run_argv, out_to_resume
+from harness.config import DEFAULT_GUARD
 from harness.errors import UsageError
 
 DEFAULT_INITS = "fresh:10"
@@ -35,6 +36,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tasks", help="task indices, e.g. 0,3,5-9 (default: all)")
     p.add_argument("--init", default=DEFAULT_INITS,
                    help=f"fresh:N[@SEED] fresh placements, or official init-state indices (default {DEFAULT_INITS})")
+    p.add_argument("--guard", default=DEFAULT_GUARD,
+                   help=f"the guard to calibrate (default: {DEFAULT_GUARD}; any guard that declares recording_opts)")
     p.add_argument("--guard-opt", action="append", default=[], metavar="KEY=VALUE",
                    help="guard options of the recording guard (e.g. gripper_dwell=8)")
     p.add_argument("--out", help="calibration file (default: results/calibration-<suite>-<backbone>.json)")
@@ -42,24 +45,37 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=main)
 
 
-def _run_argv(args: argparse.Namespace, run_dir: Path) -> list[str]:
+def recording_guard(args: argparse.Namespace) -> type:
+    """The guard class to calibrate; one that cannot record is refused with the fix."""
+    from harness.registry import build_registry
+
+    cls = build_registry(tuple(args.plugin)).get("guard", args.guard).cls
+    if cls.recording_opts is None:
+        raise UsageError(f"--guard {args.guard}: this guard has nothing to calibrate (it declares no recording_opts); "
+                         f"choose a guard that uses a calibration, e.g. --guard {DEFAULT_GUARD}")
+    return cls
+
+
+def _run_argv(args: argparse.Namespace, run_dir: Path, guard: type) -> list[str]:
+    recording = [x for key, value in guard.recording_opts for x in ("--guard-opt", f"{key}={value}")]
     argv = ["run", "--suite", args.suite, "--backbone", args.backbone, "--init", args.init, "--stress", "none",
-            "--guard", "rcrm", "--guard-opt", "variant=record", "--out", str(run_dir), *forwarded_run_argv(args)]
+            "--guard", guard.name, *recording, "--out", str(run_dir), *forwarded_run_argv(args)]
     if args.tasks:
         argv += ["--tasks", args.tasks]
     for opt in args.backbone_opt:
         argv += ["--backbone-opt", opt]
+    fixed = dict(guard.recording_opts)
     for opt in args.guard_opt:
-        if opt.split("=", 1)[0].strip() == "variant":
-            raise UsageError("--guard-opt variant: calibration always records with variant=record; drop it")
+        key = opt.split("=", 1)[0].strip()
+        if key in fixed:
+            raise UsageError(f"--guard-opt {key}: calibration always records with {key}={fixed[key]}; drop it")
         argv += ["--guard-opt", opt]
     return argv
 
 
 def main(args: argparse.Namespace) -> int:
-    from harness.guard.rcrm.calibration import collect
     from harness.records import read_records, write_text_atomic
-    from harness.runner import final_records
+    from harness.plan import final_records
 
     if not args.suite:
         raise UsageError("--suite is required (e.g. --suite spatial)")
@@ -74,7 +90,8 @@ def main(args: argparse.Namespace) -> int:
     run_dir = Path(args.run_dir) if args.run_dir else out.with_suffix(".run")
     if out.exists() and not args.resume:
         raise UsageError(f"--out {out} exists: remove it, choose another --out, or add --resume")
-    code, config, registry = execute_run(_run_argv(args, run_dir), run_dir, resume=args.resume,
+    guard = recording_guard(args)
+    code, config, registry = execute_run(_run_argv(args, run_dir, guard), run_dir, resume=args.resume,
                                          progress=not args.no_progress)
     if code != 0:
         return code
@@ -100,10 +117,10 @@ def main(args: argparse.Namespace) -> int:
         "seed": config.seed,
         "max_steps": config.max_steps,
         "run_dir": str(run_dir),
-        "guard_version": registry.get("guard", "rcrm").cls.version,
+        "guard_version": guard.version,
         "command": ["rcrm-harness", *getattr(args, "argv", [])],
     }
-    doc = collect(guarded, meta)
+    doc = guard.calibration_document(guarded, meta)
     if not doc["episodes"]:
         print("error: no clean episode produced calibration rows (see the run's records for errors)", file=sys.stderr)
         return 1

@@ -58,7 +58,7 @@ def _run_argv(args: argparse.Namespace, run_dir: Path) -> list[str]:
 
 def main(args: argparse.Namespace) -> int:
     from harness.records import read_records
-    from harness.runner import final_records
+    from harness.plan import final_records
 
     if not args.suite:
         raise UsageError("--suite is required (e.g. --suite spatial)")

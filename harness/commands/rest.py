@@ -84,7 +84,7 @@ def main(args: argparse.Namespace) -> int:
     from harness.rest.fitting import fit_channels
     from harness.rest.labels import label
     from harness.rng import keyed_generator
-    from harness.runner import final_records
+    from harness.plan import final_records
 
     if not args.suite:
         raise UsageError("--suite is required (e.g. --suite spatial)")

@@ -10,7 +10,7 @@ from harness.config import RENDER_MODES, RunConfig, guard_name, parse_index_list
 from harness.errors import UsageError
 from harness.init_source import is_fresh_spec, parse_fresh
 from harness.params import split_assignments
-from harness.registry import build_registry
+from harness.registry import Registry, build_registry
 from harness.shared_model import MODEL_COPIES, plan_workers
 
 
@@ -138,7 +138,7 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
         guard=guard,
         guard_opts=guard_opts,
         calibration=calibration_for(args.calibration, args.backbone, backbone_opts, suite_entry.name, guard,
-                                    dict(guard_opts)),
+                                    dict(guard_opts), registry),
         seed=args.seed,
         workers=0 if args.workers is None else args.workers,  # settled by plan_workers below
         episode_timeout=args.episode_timeout,
@@ -160,22 +160,23 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
 
 
 def calibration_for(choice: str | None, backbone: str, backbone_opts: tuple, suite: str, guard: str | None,
-                    guard_opts: dict[str, str]) -> str | None:
-    """`--calibration FILE`, `none`, or (not given) the calibration shipped for this backbone and suite, if any."""
+                    guard_opts: dict[str, str], registry: Registry) -> str | None:
+    """`--calibration FILE`, `none`, or (not given) the guard's default for this backbone and suite, if any."""
     if choice == "none":
         return None
     if choice:
         return os.path.abspath(choice)
-    if guard != "rcrm" or guard_opts.get("variant") == "record":
+    if guard is None:
         return None
-    from harness.guard.rcrm.shipped import shipped_calibration
-
-    path = shipped_calibration(backbone, suite, backbone_opts)
-    return str(path) if path is not None else None
+    cls = registry.get("guard", guard).cls
+    return cls.default_calibration(guard_opts, backbone, backbone_opts, suite) if cls.uses_calibration else None
 
 
 def main(args: argparse.Namespace) -> int:
+    from harness.gl import start_probe
     from harness.session import execute, load_resume_config
+
+    start_probe()  # the GL probe runs while the registry is built; `execute` collects it
 
     resume_dir = args.resume if isinstance(args.resume, str) else None
     if args.resume is True and not args.out:

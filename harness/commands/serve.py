@@ -43,9 +43,7 @@ def load_backbone(name: str, options: list[str] | None, plugins: tuple[str, ...]
     if missing:
         raise UsageError(f"backbone '{name}' cannot load here: {missing}")
     params = parse_params(cls.Params, split_assignments(options, flag="--backbone-opt"), owner=f"backbone {name}")
-    check = getattr(cls, "check_params", None)
-    if check is not None:
-        check(params)
+    cls.check_params(params)
     backbone = cls(params)
     if backbone.spec().privileged:
         raise UsageError(f"backbone '{name}' is privileged: it reads the simulator itself, which cannot be sent over a "

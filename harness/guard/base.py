@@ -24,7 +24,7 @@ import numpy as np
 
 from harness.backbone import EpisodeContext, Observation
 from harness.params import NoParams
-from harness.policy import Layer, Query, ReportingLayer, as_chunk
+from harness.policy import EpisodeReports, Layer, Query, ReportingLayer, as_chunk
 
 Requery = Callable[[], np.ndarray]
 
@@ -41,8 +41,43 @@ class Guard(abc.ABC):
     # True when `load` reads the `--calibration` file; `run` refuses `--calibration` for a guard that does not.
     uses_calibration: ClassVar[bool] = False
 
+    # The `--guard-opt` assignments that make this guard score every chunk and change nothing, for `rcrm-harness
+    # calibrate` (e.g. RCRM-Guard's variant=record); None: the guard has nothing to calibrate.
+    recording_opts: ClassVar[tuple[tuple[str, str], ...] | None] = None
+
     def __init__(self, params: Any) -> None:
         self.params = params
+
+    # -- before the run: the parent process asks these of the class --------------------------------------------------
+    @classmethod
+    def check_params(cls, params: Any, calibration: str | None) -> None:
+        """Checked before anything is written (models load, the calibration file is valid); raise `UsageError`
+        naming the fix. Default: nothing beyond what `Params` itself checks."""
+
+    @classmethod
+    def default_calibration(cls, guard_opts: dict[str, str], backbone: str, backbone_opts: tuple,
+                            suite: str) -> str | None:
+        """The calibration file a run uses when `--calibration` is not given (one shipped for this backbone and
+        suite, say); None: none. Only asked of a guard that `uses_calibration`."""
+        return None
+
+    @classmethod
+    def calibration_note(cls, calibration: str | None) -> str | None:
+        """The start-up line naming the calibration in use (None: no line)."""
+        if not cls.uses_calibration:
+            return None
+        return f"{cls.name} calibration: {calibration or 'none'}"
+
+    @classmethod
+    def calibration_document(cls, guarded: list[Any], meta: dict[str, Any]) -> dict[str, Any]:
+        """`rcrm-harness calibrate`: the calibration file (a JSON document with an `episodes` list and a `stats`
+        dict of `episodes`, `successes`, `chunks`) from the guarded records of a clean run with `recording_opts`."""
+        raise NotImplementedError(f"guard {cls.name} writes no calibration file")
+
+    @classmethod
+    def record_label(cls, params: Any) -> str:
+        """The records' `guard` field for this guard with these parameters (a variant belongs in it)."""
+        return cls.name
 
     @classmethod
     def calibration_episodes(cls, calibration_path: str) -> set[str]:
@@ -87,6 +122,7 @@ class GuardLayer(ReportingLayer):
     `privileged = True` (and the records say so). The layers inside still get the full observation."""
 
     kind = "guard"
+    watches_steps = True
 
     def __init__(self, inner: Layer, guard: Guard) -> None:
         super().__init__(inner)
@@ -129,6 +165,12 @@ class GuardLayer(ReportingLayer):
         out.update(self.guard.report())
         out.setdefault("extra_queries", self.extra_queries)
         return out
+
+    def add_report(self, reports: EpisodeReports) -> None:
+        try:
+            reports.guard = self.report()
+        except Exception as exc:  # noqa: BLE001 - a report that fails must not cost the episode its record
+            reports.guard = {"name": self.guard.name, "report_error": f"{type(exc).__name__}: {exc}"}
 
     def label(self) -> str:
         return f"Guard {self.guard.name}"

@@ -16,13 +16,14 @@ runs.
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from harness.backbone import EpisodeContext, Observation
 from harness.guard.base import Guard, Requery
-from harness.guard.rcrm.calibration import Fitted, episodes_of, fit, read, risk_of_p
+from harness.guard.rcrm.calibration import Fitted, collect, episodes_of, fit, read, risk_of_p
 from harness.guard.rcrm.centering import ContextCenter, context_key
 from harness.guard.rcrm.channels import RewardCenter
 from harness.guard.rcrm.audit import Candidate, Eval, brief, change_log, changed_rows, num, vec, vec_rows
@@ -31,6 +32,7 @@ from harness.guard.rcrm.mlp import load_model
 from harness.guard.rcrm.params import RcrmParams, switches
 from harness.guard.rcrm.repair import Budget, admissible, plan_fallback, project, vote
 from harness.guard.rcrm.search import Search, SearchBudget, run_search
+from harness.guard.rcrm.shipped import SHIPPED_DIR, shipped_calibration
 from harness.rng import keyed_generator
 
 TRACE_LIMIT = 64
@@ -45,6 +47,7 @@ class RcrmGuard(Guard):
                "risk, budgeted repair (project, plan, re-query vote)")
     Params = RcrmParams
     uses_calibration = True
+    recording_opts = (("variant", "record"),)
 
     @classmethod
     def check_params(cls, params: RcrmParams, calibration: str | None) -> None:
@@ -57,6 +60,33 @@ class RcrmGuard(Guard):
     @classmethod
     def calibration_episodes(cls, calibration_path: str) -> set[str]:
         return episodes_of(read(calibration_path))
+
+    @classmethod
+    def record_label(cls, params: RcrmParams) -> str:
+        return f"{cls.name}:{params.variant}" if params.variant else cls.name
+
+    @classmethod
+    def default_calibration(cls, guard_opts: dict[str, str], backbone: str, backbone_opts: tuple,
+                            suite: str) -> str | None:
+        if guard_opts.get("variant") == "record":
+            return None  # the recording variant reads no calibration: it is what makes one
+        path = shipped_calibration(backbone, suite, backbone_opts)
+        return str(path) if path is not None else None
+
+    @classmethod
+    def calibration_note(cls, calibration: str | None) -> str:
+        if calibration is None:
+            label = "none (rule channel only; `rcrm-harness calibrate` writes one)"
+        elif Path(calibration).parent == SHIPPED_DIR:
+            label = (f"shipped with rcrm-harness ({Path(calibration).name}: clean fresh placements, none of the "
+                     f"official init states; --calibration none to drop it)")
+        else:
+            label = calibration
+        return f"RCRM-Guard calibration: {label}"
+
+    @classmethod
+    def calibration_document(cls, guarded: list[Any], meta: dict[str, Any]) -> dict[str, Any]:
+        return collect(guarded, meta)
 
     def __init__(self, params: RcrmParams) -> None:
         super().__init__(params)

@@ -1,0 +1,64 @@
+"""A run directory read for reporting: its manifest, final records and their summary, recomputed.
+
+`check`, `compare`, `audit` and `report` all read runs through `load_run`, so they see the same records and the same
+statistics as `summary.json`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from harness.plan import final_records
+from harness.records import EpisodeRecord, RecordError, read_records
+from harness.stats import DEFAULT_MARGIN
+from harness.summary import summarize
+
+
+@dataclass
+class RunData:
+    directory: Path
+    manifest: dict[str, Any]
+    records: list[EpisodeRecord]
+    summary: dict[str, Any]
+
+    @property
+    def run_id(self) -> str:
+        return str(self.manifest.get("run_id") or self.directory.name)
+
+    @property
+    def protocol(self) -> dict[str, Any]:
+        return self.manifest.get("protocol", {})
+
+
+class RunDirError(ValueError):
+    """A directory that is not a readable run (no manifest, malformed records)."""
+
+
+def load_run(directory: str | os.PathLike[str], *, margin: float = DEFAULT_MARGIN, n_resamples: int | None = None,
+             with_summary: bool = True) -> RunData:
+    """Manifest, final records and (unless `with_summary` is false) their summary, recomputed."""
+    d = Path(directory)
+    manifest_path = d / "manifest.json"
+    if not manifest_path.exists():
+        raise RunDirError(f"{d} is not a run directory (no manifest.json)")
+    try:
+        manifest = json.loads(manifest_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise RunDirError(f"{manifest_path} is not valid JSON ({exc.msg})") from None
+    try:
+        records = final_records(read_records(d / "records.jsonl"))
+    except RecordError as exc:
+        raise RunDirError(str(exc)) from None
+    if not records:
+        raise RunDirError(f"{d} has no records yet")
+    summary: dict[str, Any] = {}
+    if with_summary:
+        kwargs: dict[str, Any] = {"margin": margin}
+        if n_resamples is not None:
+            kwargs["n_resamples"] = n_resamples
+        summary = summarize(records, **kwargs)
+    return RunData(d, manifest, records, summary)
