@@ -75,8 +75,9 @@ def make_dir(path: Path, flag: str = "--out") -> None:
         raise UsageError(f"{flag} {path}: cannot create it ({exc.strerror or exc}); choose another {flag}") from None
 
 
-def prepare_run_dir(out: Path, resume: bool, manifest: dict[str, Any]) -> list[EpisodeRecord]:
-    """Create or reopen a run directory; returns the records already there (resume)."""
+def prepare_run_dir(out: Path, resume: bool, manifest: dict[str, Any] | None) -> list[EpisodeRecord]:
+    """Check a run directory can be created, or reopen it; returns the records already there (resume, which needs
+    the new run's `manifest` to compare protocols)."""
     check_writable_dir(out)
     manifest_path = out / "manifest.json"
     if out.exists() and any(out.iterdir()):
@@ -86,6 +87,7 @@ def prepare_run_dir(out: Path, resume: bool, manifest: dict[str, Any]) -> list[E
             )
         if not manifest_path.exists():
             raise UsageError(f"{out} has no manifest.json, so it cannot be resumed; choose another --out")
+        assert manifest is not None, "a resumed run's protocol is compared with its manifest"
         try:
             old = json.loads(manifest_path.read_text())
         except json.JSONDecodeError as exc:
@@ -142,26 +144,40 @@ def execute(
     suite = resolved.suite_entry.cls()
     run_dir = out if out is not None else RESULTS_ROOT / default_run_id(config)
     run_id = run_dir.name
-    manifest = build_manifest(argv, run_id, config, resolved, registry)
-    manifest["config"]["conditions_full"] = [list(c.stressors) for c in config.conditions]
-    reach = condition_reach(resolved)
-    manifest["reach"] = reach
-    ensure_gl()
-    existing = prepare_run_dir(run_dir, resume, manifest)
-    shared = None
-    if uses_shared_model(config) and pending(config, existing):
-        shared = start_shared_model(config, gpu_count(config, registry))
-        manifest["backbone"]["shared_model"] = shared.describe()
-        config = dataclasses.replace(config, served_at=shared.addresses)
-    if resume and existing:
-        run_id = existing[0].run_id
-        manifest["run_id"] = run_id
-    make_dir(run_dir)
-    if not (run_dir / "manifest.json").exists():
-        write_json_atomic(run_dir / "manifest.json", manifest)
+    ensure_gl()  # before any worker starts: they inherit the backend
+    executor = None
+    if not resume and not uses_shared_model(config):
+        # A new run: its directory's checks need no manifest and its config is final, so the workers start now and
+        # load and build their first envs while the manifest is made and written.
+        existing = prepare_run_dir(run_dir, resume, None)
+        executor = make_executor(config, run_id, str(run_dir))
+        executor.start(plan(config))
+    try:
+        manifest = build_manifest(argv, run_id, config, resolved, registry)
+        manifest["config"]["conditions_full"] = [list(c.stressors) for c in config.conditions]
+        reach = condition_reach(resolved)
+        manifest["reach"] = reach
+        if executor is None:
+            existing = prepare_run_dir(run_dir, resume, manifest)
+        shared = None
+        if uses_shared_model(config) and pending(config, existing):
+            shared = start_shared_model(config, gpu_count(config, registry))
+            manifest["backbone"]["shared_model"] = shared.describe()
+            config = dataclasses.replace(config, served_at=shared.addresses)
+        if resume and existing:
+            run_id = existing[0].run_id
+            manifest["run_id"] = run_id
+        make_dir(run_dir)
+        if not (run_dir / "manifest.json").exists():
+            write_json_atomic(run_dir / "manifest.json", manifest)
+    except BaseException:
+        if executor is not None:
+            executor.close()  # they have written nothing
+        raise
     todo = pending(config, existing)
-    executor = make_executor(config, run_id, str(run_dir))
-    executor.start(todo)  # workers load and build their first envs while the rest of start-up runs
+    if executor is None:
+        executor = make_executor(config, run_id, str(run_dir))
+        executor.start(todo)  # workers load and build their first envs while the rest of start-up runs
     total = len(plan(config))
     records_path = run_dir / "records.jsonl"
     print(

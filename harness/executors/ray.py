@@ -149,4 +149,5 @@ class RayTransport(Transport):
         for handle in handles:
             self.kill(handle)
         if self.connected:
+            self.connected = False
             self._ray.shutdown()

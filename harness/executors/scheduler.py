@@ -197,8 +197,13 @@ class Scheduler:
                     if slot.ready and not slot.busy:
                         self._dispatch(slot)
         finally:
+            self.close()
+
+    def close(self) -> None:
+        """End every worker (the run is over, or its start-up failed after `start`)."""
+        if self.transport is not None:
             self.transport.close([s.handle for s in self.slots])
-            self.slots.clear()
+        self.slots.clear()
 
     def _handle(self, slot: Slot, event: Event, on_record: Callable[[EpisodeRecord], None]) -> None:
         if event.kind == "fatal":
