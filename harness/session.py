@@ -26,7 +26,8 @@ from harness.reach import DOES_NOT_REACH, condition_reach, warning_lines
 from harness.records import EpisodeRecord, RecordError, read_records, write_json_atomic
 from harness.registry import Registry
 from harness.shared_model import SharedModel, gpu_count, start_shared_model, uses_shared_model
-from harness.runner import RunAborted, finalize_records, final_records, make_executor, pending, plan
+from harness.executors import RunAborted, make_executor
+from harness.plan import finalize_records, final_records, pending, plan
 from harness.summary import summarize
 
 RESULTS_ROOT = Path("results")
@@ -46,13 +47,9 @@ def check_backbone(resolved: Resolved) -> None:
     missing = cls.available()
     if missing:
         raise UsageError(f"backbone '{cls.name}' cannot load here: {missing}")
-    check = getattr(cls, "check_params", None)
-    if check is not None:
-        check(resolved.backbone_params)
+    cls.check_params(resolved.backbone_params)
     if resolved.guard_entry is not None:
-        gcheck = getattr(resolved.guard_entry.cls, "check_params", None)
-        if gcheck is not None:
-            gcheck(resolved.guard_params, resolved.config.calibration)
+        resolved.guard_entry.cls.check_params(resolved.guard_params, resolved.config.calibration)
 
 
 def check_writable_dir(path: Path, flag: str = "--out", given: Path | None = None) -> None:
@@ -78,8 +75,9 @@ def make_dir(path: Path, flag: str = "--out") -> None:
         raise UsageError(f"{flag} {path}: cannot create it ({exc.strerror or exc}); choose another {flag}") from None
 
 
-def prepare_run_dir(out: Path, resume: bool, manifest: dict[str, Any]) -> list[EpisodeRecord]:
-    """Create or reopen a run directory; returns the records already there (resume)."""
+def prepare_run_dir(out: Path, resume: bool, manifest: dict[str, Any] | None) -> list[EpisodeRecord]:
+    """Check a run directory can be created, or reopen it; returns the records already there (resume, which needs
+    the new run's `manifest` to compare protocols)."""
     check_writable_dir(out)
     manifest_path = out / "manifest.json"
     if out.exists() and any(out.iterdir()):
@@ -89,6 +87,7 @@ def prepare_run_dir(out: Path, resume: bool, manifest: dict[str, Any]) -> list[E
             )
         if not manifest_path.exists():
             raise UsageError(f"{out} has no manifest.json, so it cannot be resumed; choose another --out")
+        assert manifest is not None, "a resumed run's protocol is compared with its manifest"
         try:
             old = json.loads(manifest_path.read_text())
         except json.JSONDecodeError as exc:
@@ -145,24 +144,40 @@ def execute(
     suite = resolved.suite_entry.cls()
     run_dir = out if out is not None else RESULTS_ROOT / default_run_id(config)
     run_id = run_dir.name
-    manifest = build_manifest(argv, run_id, config, resolved, registry)
-    manifest["config"]["conditions_full"] = [list(c.stressors) for c in config.conditions]
-    reach = condition_reach(resolved)
-    manifest["reach"] = reach
-    ensure_gl()
-    existing = prepare_run_dir(run_dir, resume, manifest)
-    shared = None
-    if uses_shared_model(config) and pending(config, existing):
-        shared = start_shared_model(config, gpu_count(config, registry))
-        manifest["backbone"]["shared_model"] = shared.describe()
-        config = dataclasses.replace(config, served_at=shared.addresses)
-    if resume and existing:
-        run_id = existing[0].run_id
-        manifest["run_id"] = run_id
-    make_dir(run_dir)
-    if not (run_dir / "manifest.json").exists():
-        write_json_atomic(run_dir / "manifest.json", manifest)
+    ensure_gl()  # before any worker starts: they inherit the backend
+    executor = None
+    if not resume and not uses_shared_model(config):
+        # A new run: its directory's checks need no manifest and its config is final, so the workers start now and
+        # load and build their first envs while the manifest is made and written.
+        existing = prepare_run_dir(run_dir, resume, None)
+        executor = make_executor(config, run_id, str(run_dir))
+        executor.start(plan(config))
+    try:
+        manifest = build_manifest(argv, run_id, config, resolved, registry)
+        manifest["config"]["conditions_full"] = [list(c.stressors) for c in config.conditions]
+        reach = condition_reach(resolved)
+        manifest["reach"] = reach
+        if executor is None:
+            existing = prepare_run_dir(run_dir, resume, manifest)
+        shared = None
+        if uses_shared_model(config) and pending(config, existing):
+            shared = start_shared_model(config, gpu_count(config, registry))
+            manifest["backbone"]["shared_model"] = shared.describe()
+            config = dataclasses.replace(config, served_at=shared.addresses)
+        if resume and existing:
+            run_id = existing[0].run_id
+            manifest["run_id"] = run_id
+        make_dir(run_dir)
+        if not (run_dir / "manifest.json").exists():
+            write_json_atomic(run_dir / "manifest.json", manifest)
+    except BaseException:
+        if executor is not None:
+            executor.close()  # they have written nothing
+        raise
     todo = pending(config, existing)
+    if executor is None:
+        executor = make_executor(config, run_id, str(run_dir))
+        executor.start(todo)  # workers load and build their first envs while the rest of start-up runs
     total = len(plan(config))
     records_path = run_dir / "records.jsonl"
     print(
@@ -173,13 +188,13 @@ def execute(
     )
     for line in warning_lines(reach):
         print(line, file=sys.stderr)
-    if config.guard == "rcrm":
-        print(f"rcrm-harness: RCRM-Guard calibration: {calibration_label(config.calibration)}", file=sys.stderr)
+    note = resolved.guard_entry.cls.calibration_note(config.calibration) if resolved.guard_entry else None
+    if note:
+        print(f"rcrm-harness: {note}", file=sys.stderr)
     warn_calibration_overlap(resolved, suite.name)
     from harness.records import RecordWriter
 
     bar = Progress(total=len(todo), enabled=progress, arms=config.arms)
-    executor = make_executor(config, run_id, str(run_dir))
     aborted: str | None = None
     with RecordWriter(records_path) as writer, _stopping(shared):
 
@@ -255,14 +270,3 @@ def warn_calibration_overlap(resolved: Resolved, suite: str) -> int:
               f"data and are marked calibration_overlap in the records. Calibrate on fresh placements "
               f"(`rcrm-harness calibrate --init fresh:10`) or evaluate on other init states.", file=sys.stderr)
     return len(overlap)
-
-
-def calibration_label(path: str | None) -> str:
-    from harness.guard.rcrm.shipped import SHIPPED_DIR
-
-    if path is None:
-        return "none (rule channel only; `rcrm-harness calibrate` writes one)"
-    if Path(path).parent == SHIPPED_DIR:
-        return (f"shipped with rcrm-harness ({Path(path).name}: clean fresh placements, none of the official init "
-                f"states; --calibration none to drop it)")
-    return path
