@@ -83,7 +83,7 @@ def plan_grasp(
     reach = None
     if place_xy is not None:
         reach = (np.asarray(place_xy, dtype=np.float64), scene.robot_base()[:2])
-    return _rim_grasp(pts, top, others, prefer, reach)
+    return _rim_grasp(pts, top, floor, others, prefer, reach)
 
 
 def _body_grasp(
@@ -116,7 +116,12 @@ def _body_grasp(
 
 
 def _rim_grasp(
-    pts: np.ndarray, top: float, others: OBBs, prefer: Grasp | None, reach: tuple[np.ndarray, np.ndarray] | None
+    pts: np.ndarray,
+    top: float,
+    floor: float,
+    others: OBBs,
+    prefer: Grasp | None,
+    reach: tuple[np.ndarray, np.ndarray] | None,
 ) -> Grasp:
     lo, hi = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
     centre = 0.5 * (lo + hi)
@@ -128,7 +133,8 @@ def _rim_grasp(
         xy = centre + u * r_grip
         yaw = yaw_for_finger_axis(float(theta), 0.0)
         for k, depth in enumerate(RIM_DEPTHS):
-            pos = np.array([xy[0], xy[1], top - depth])
+            # A flat rim (a plate's) is lower than the depth: the fingertips would hit the table and never close.
+            pos = np.array([xy[0], xy[1], max(top - depth, floor + MIN_ABOVE_SUPPORT)])
             room = clearance(pos, yaw, others, sweep_up=PREGRASP)
             if room > 0.004:
                 break
