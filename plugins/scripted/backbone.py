@@ -17,10 +17,13 @@ from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
 from harness.params import param
 from plugins.scripted.control import GRIPPER_OPEN, Target, chunk, yaw_of
 from plugins.scripted.goals import SUPPORTED, SUPPORTED_NOTES, Subgoal, parse_goal
-from plugins.scripted.order import current_goal
+from plugins.scripted.order import current_goal, holds
 from plugins.scripted.scene import Scene
 from plugins.scripted.skills import Skill, skill_for
 from plugins.scripted.status import Status
+
+
+HISTORY_KEPT = 16  # phases of the last skill kept in a record's backbone_report
 
 
 @dataclass(frozen=True)
@@ -40,6 +43,8 @@ class Scripted(Backbone):
         self._skills: dict[Subgoal, Skill] = {}
         self._scene: Scene | None = None
         self._env_id: int | None = None
+        self._goal: Subgoal | None = None
+        self._done: list[Subgoal] = []
         self.last_status: Status | None = None
 
     def spec(self) -> BackboneSpec:
@@ -51,6 +56,8 @@ class Scripted(Backbone):
 
     def reset(self, instruction: str, context: EpisodeContext | None = None) -> None:
         self._skills = {}
+        self._goal = None
+        self._done = []
         self.last_status = None
 
     def _scene_for(self, env: Any) -> Scene:
@@ -71,6 +78,8 @@ class Scripted(Backbone):
             raise RuntimeError("scripted: the privileged view carries no simulator env")
         scene = self._scene_for(view.env)
         goal = current_goal(scene, goals)
+        self._goal = goal
+        self._done = [g for g in goals if holds(scene, g)]
         if goal is None:  # everything holds (the env ends the episode on success; this is a transient)
             target = Target(scene.eef_pos(), yaw_of(scene.eef_mat()), GRIPPER_OPEN)
             self.last_status = Status("done")
@@ -82,6 +91,21 @@ class Scripted(Backbone):
         return chunk(
             scene.eef_pos(), scene.eef_vel(), scene.eef_mat(), scene.eef_angvel(), target, self.params.chunk_size
         )
+
+    def episode_report(self) -> dict[str, Any] | None:
+        """Where the expert stood when the episode ended, so a failure without an error still says why: the goal
+        atom it was working on, the phase its skill was in (`gave-up` after too many failed grasps; `lift` or `pull`
+        when the step budget ran out mid-move), the phases that skill went through, and the atoms that held."""
+        if self.last_status is None:
+            return None  # no query was made (an error before the first step)
+        skill = self._skills.get(self._goal) if self._goal is not None else None
+        return {
+            "subgoal": None if self._goal is None else str(self._goal),
+            "phase": self.last_status.phase,
+            "note": self.last_status.note,
+            "phases": list(getattr(skill, "history", []))[-HISTORY_KEPT:],
+            "held": [str(g) for g in self._done],
+        }
 
     def describe(self) -> dict[str, Any]:
         return {
