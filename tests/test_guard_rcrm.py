@@ -19,7 +19,7 @@ from harness.guard.rcrm.channels import RewardCenter, neural_inputs
 from harness.guard.rcrm.features import RULES, History, Workspace, compute
 from harness.guard.rcrm.mlp import fit_mlp, load_model
 from harness.guard.rcrm.params import RcrmParams
-from harness.guard.rcrm.repair import Budget, vote
+from harness.guard.rcrm.repair import Budget, project, vote
 from harness.params import parse_params
 from harness.policy import BackboneLayer, Query
 from harness.rng import keyed_generator
@@ -496,6 +496,23 @@ def test_reversal_rule_leaves_an_ambiguous_trailing_pattern_alone():
     c[:, 6] = 1.0
     c[3, 6] = -1.0  # a single open step inside a closed chunk: unambiguous
     assert rules_of(c, hist)["reversal"] == [3]
+
+
+def test_reversal_rule_flags_the_flip_not_the_grasp_it_splits():
+    # Measured (issue 13, action-burst@3, task 0 init 0): the expert closes the gripper for a whole chunk and a burst
+    # opens one action of it. Judged all at once, both short runs were "reversals", and projecting them kept the
+    # gripper open against the grasp; the single open step is the corruption.
+    hist = History()
+    for _ in range(20):
+        hist.push(np.r_[np.zeros(6), -1.0])  # open
+    c = clean_chunk()
+    c[:, 6] = 1.0  # the grasp
+    c[6, 6] = -1.0  # the burst
+    assert rules_of(c, hist)["reversal"] == [6]
+    projected = project(compute(c, hist, np.r_[START, 0, 0, 0, 0.04, -0.04], WS, 0.5, 8), hist, WS, 0.5, 8, START)
+    assert (projected[:, 6] == 1.0).all(), "the repair keeps the grasp and undoes only the flip"
+    c[3, 6] = -1.0  # two separate single-step flips inside the grasp: both, and nothing else
+    assert rules_of(c, hist)["reversal"] == [3, 6]
 
 
 def test_a_late_switch_is_a_reversal_only_for_a_backbone_calibrated_never_to_switch_late():

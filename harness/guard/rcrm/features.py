@@ -154,28 +154,45 @@ def reversal_mask(signs: np.ndarray, start: float, dwell: int) -> np.ndarray:
     The left neighbour of the chunk's first run is the last executed command. When the right neighbour is the
     chunk's last run and shorter than the run itself (close, open x6, close x2), it is the last run that may be the
     corruption (a real release followed by a flip), so the rule stays silent and leaves the case to the heuristics
-    and a re-query."""
+    and a re-query.
+
+    The shortest implausible run is the corruption, so runs are judged shortest first, each flagged one then read
+    as its neighbours' sign (they merge): in (open | close x6, open, close) the single open step is the flip, and
+    the six closing steps it splits are the backbone's grasp, not a reversal (judging every short run at once
+    flagged them too, and projecting them onto the rule kept the gripper open against the backbone's command)."""
     k = len(signs)
     mask = np.zeros(k, dtype=bool)
     if dwell <= 1 or k == 0:
         return mask
-    seq = np.concatenate([[start], signs])
-    runs: list[tuple[int, int, float]] = []  # (first index in seq, length, sign)
+    seq = np.concatenate([[start], signs]).astype(np.float64)
+    while True:
+        runs = _runs(seq)
+        found: list[tuple[int, int, int]] = []  # (length, first index in seq, run index)
+        for r in range(1, len(runs) - 1):
+            first, length, sign = runs[r]
+            right_open = r + 1 == len(runs) - 1
+            if right_open and runs[r + 1][1] < length:
+                continue
+            if length < dwell and runs[r - 1][2] == runs[r + 1][2] != sign:
+                found.append((length, first, r))
+        if not found:
+            return mask
+        length, first, r = min(found)
+        mask[first - 1 : first - 1 + length] = True
+        seq[first : first + length] = runs[r - 1][2]
+
+
+def _runs(seq: np.ndarray) -> list[tuple[int, int, float]]:
+    """(first index, length, sign) of each run of equal signs."""
+    runs: list[tuple[int, int, float]] = []
     i = 0
     while i < len(seq):
         j = i
         while j + 1 < len(seq) and seq[j + 1] == seq[i]:
             j += 1
-        runs.append((i, j - i + 1, seq[i]))
+        runs.append((i, j - i + 1, float(seq[i])))
         i = j + 1
-    for r in range(1, len(runs) - 1):
-        first, length, sign = runs[r]
-        right_open = r + 1 == len(runs) - 1
-        if right_open and runs[r + 1][1] < length:
-            continue
-        if length < dwell and runs[r - 1][2] == runs[r + 1][2] != sign:
-            mask[first - 1 : first - 1 + length] = True
-    return mask
+    return runs
 
 
 def late_switch_mask(signs: np.ndarray, start: float, dwell: int) -> np.ndarray:

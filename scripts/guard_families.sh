@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Issue 13, "beyond the preset it was tuned on": every action-channel built-in separately at severity 3, paired
+# unguarded/RCRM-guarded arms, scripted expert, LIBERO-Spatial, official init states $INITS (default 0: 10 pairs a
+# family), shipped calibration (fresh placements only). Each step is skipped when its summary exists.
+# Usage: scripts/guard_families.sh OUT [extra run args, e.g. --guard-opt abstain=on]
+set -u
+cd "$(dirname "$0")/.."
+H="${RCRM_HARNESS:-.venv/bin/rcrm-harness}"
+OUT="${1:-results/families}"; shift || true
+INITS="${INITS:-0}"
+FAMILIES="${FAMILIES:-action-noise action-burst gripper-flip action-drop action-bias action-scale action-delay action}"
+mkdir -p "$OUT"
+for f in $FAMILIES; do
+  [ -f "$OUT/$f/summary.json" ] && continue
+  echo "== $(date +%T) $f"
+  $H run --suite spatial --backbone scripted --guard on --init "$INITS" --stress "$f" --severity 3 \
+    --workers "${WORKERS:-1}" --no-progress --out "$OUT/$f" "$@" 2>&1 | grep -v WARNING | tail -3
+done
+echo "== $(date +%T) done"

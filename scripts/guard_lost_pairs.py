@@ -1,0 +1,78 @@
+"""Per run of a campaign: the paired table row, and for every pair the guard lost (unguarded success, guarded
+failure) what its accepted decisions said: why each repair looked better than the chunk it replaced.
+
+    python scripts/guard_lost_pairs.py results/fam/base [--rows-only]
+
+Reads each run's records.jsonl (summary recomputed as scripts/guard_tables.py does). A lost pair whose guarded
+episode accepted no repair lost to nothing the guard did (the arms differ only by what the guard changed, so such a
+pair cannot exist while the stress is shared); one with repairs lists them, first to last: step, the repair kind,
+rho before -> after (and where rho came from), the received chunk's clean p-value, and the record's `why`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from guard_tables import HEADER, inits_of, load, paired_row  # noqa: E402
+
+
+def pairs(records: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, Any]]]:
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for r in records:
+        if r.get("type") == "episode":
+            out.setdefault(r["pair_key"], {})[r["arm"]] = r  # the last attempt wins, as final_records does
+    return out
+
+
+def lost_pair_lines(key: str, guarded: dict[str, Any]) -> list[str]:
+    rep = guarded.get("guard_report") or {}
+    lines = [f"- `{key}` (task {guarded['task_id']}, init {guarded['init_index']}): "
+             f"{rep.get('interventions', 0)} interventions in {rep.get('reviewed', 0)} reviewed chunks, "
+             f"{rep.get('flagged', 0)} flagged, {rep.get('kept_flagged', 0)} kept, "
+             f"{rep.get('extra_queries', 0)} extra queries; steps {rep.get('intervention_steps', [])}"]
+    for d in rep.get("decisions", []):
+        if not d.get("accepted"):
+            continue
+        if d.get("kind") == "action":
+            lines.append(f"  - step {d['step']}: pre-execution rule check, {d['why']}")
+            continue
+        recv = d.get("received") or {}
+        lines.append(f"  - step {d['step']}: {d['chosen']} replaced the received chunk (p {recv.get('p')}, failed "
+                     f"rules {recv.get('rules', [])}), rho {d.get('rho_before')} -> {d.get('rho_after')} "
+                     f"({d.get('risk_source')}): {d['why']}")
+    if rep.get("decisions_dropped"):
+        lines.append(f"  - ({rep['decisions_dropped']} later decisions beyond log_limit; compact repair log: "
+                     f"{rep.get('repairs', [])[-5:]} ...)")
+    return lines
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("campaign", type=Path)
+    ap.add_argument("--rows-only", action="store_true")
+    args = ap.parse_args()
+    rows, analyses = [], []
+    for run in sorted(p for p in args.campaign.iterdir() if p.is_dir()):
+        loaded = load(run)
+        if loaded is None:
+            continue
+        summary, records = loaded
+        rows.append(paired_row(f"{run.name} (init {inits_of(run)})", summary, records))
+        lost = [(k, arms["guarded"]) for k, arms in sorted(pairs(records).items())
+                if set(arms) == {"guarded", "unguarded"} and arms["unguarded"]["success"] and not arms["guarded"]["success"]]
+        analyses.append(f"\n#### {run.name}: {len(lost)} lost pair(s)\n")
+        for key, g in lost:
+            analyses += lost_pair_lines(key, g)
+    print(HEADER)
+    print("\n".join(rows))
+    if not args.rows_only:
+        print("\n".join(analyses))
+
+
+if __name__ == "__main__":
+    main()
