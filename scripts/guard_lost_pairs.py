@@ -58,7 +58,7 @@ def main() -> None:
     args = ap.parse_args()
     rows, analyses = [], []
     for run in sorted(p for p in args.campaign.iterdir() if p.is_dir()):
-        loaded = load(run)
+        loaded = load(run) if (run / "records.jsonl").exists() else None
         if loaded is None:
             continue
         summary, records = loaded
