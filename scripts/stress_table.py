@@ -47,7 +47,7 @@ def main() -> None:
     for run in args.runs:
         summary, records = load_run(run)
         for stress_id, entry in summary["conditions"].items():
-            if "paired" not in entry:
+            if "mcnemar" not in entry.get("paired", {}):  # an arm still running: no pairs yet
                 continue
             recs = [r for r in records if r["stress_id"] == stress_id]
             row = condition_row(label_of(stress_id, entry), entry, recs)
