@@ -150,6 +150,9 @@ def execute(
         # A new run: its directory's checks need no manifest and its config is final, so the workers start now and
         # load and build their first envs while the manifest is made and written.
         existing = prepare_run_dir(run_dir, resume, None)
+        # What the backbone must fix for this suite (OFT: its statistics key) is refused here, in one line, before
+        # any worker loads a model and prints its own loading lines over it.
+        resolved.backbone_entry.cls.suite_facts(resolved.backbone_params, resolved.suite_entry.cls.name)
         executor = make_executor(config, run_id, str(run_dir))
         executor.start(plan(config))
     try:
