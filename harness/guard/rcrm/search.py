@@ -20,7 +20,7 @@ The score is the pair (risk, -mean centered reward): lower is better.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -123,19 +123,37 @@ def _random_shooting(s: Search) -> None:
         i += 1
 
 
+def _score_each(s: Search, candidates: Iterable[tuple[str, np.ndarray]]
+                ) -> list[tuple[tuple[float, float], np.ndarray]]:
+    """(score, chunk) of each named candidate, in order, until the budget refuses one (a refusal has no side
+    effect, so stopping at the first is the same as trying the rest)."""
+    out = []
+    for name, c in candidates:
+        sc = s.score(name, c)
+        if sc is None:
+            break
+        out.append((sc, c))
+    return out
+
+
+def _cem_sample(s: Search, mean: np.ndarray, std: np.ndarray) -> np.ndarray:
+    c = s.received.copy()
+    c[:, :6] = np.clip(mean + std * s.rng.standard_normal(mean.shape), -1, 1)
+    return c
+
+
+def _with_step(chunk: np.ndarray, i: int, action: np.ndarray) -> np.ndarray:
+    c = chunk.copy()
+    c[i] = action
+    return c
+
+
 def _cem(s: Search, population: int, elite: int, sigma: float) -> None:
     mean = s.admissible(s.received)[:, :6].copy()
     std = np.full_like(mean, sigma)
     it = 0
     while s.budget.can_eval():
-        scored = []
-        for j in range(population):
-            c = s.received.copy()
-            c[:, :6] = np.clip(mean + std * s.rng.standard_normal(mean.shape), -1, 1)
-            sc = s.score(f"cem#{it}.{j}", c)
-            if sc is None:
-                break
-            scored.append((sc, c))
+        scored = _score_each(s, ((f"cem#{it}.{j}", _cem_sample(s, mean, std)) for j in range(population)))
         if not scored:
             break
         scored.sort(key=lambda t: t[0])
@@ -163,15 +181,8 @@ def _beam(s: Search, width: int) -> None:
     opts = _step_options(s, k)
     beams: list[tuple[tuple[float, float], np.ndarray]] = [((math.inf, 0.0), s.received.copy())]
     for i in range(k):
-        grown = []
-        for _, chunk in beams:
-            for j, a in enumerate(opts[i]):
-                c = chunk.copy()
-                c[i] = a
-                sc = s.score(f"beam#{i}.{j}", c)
-                if sc is None:
-                    break
-                grown.append((sc, c))
+        grown = _score_each(s, ((f"beam#{i}.{j}", _with_step(chunk, i, a))
+                                for _, chunk in beams for j, a in enumerate(opts[i])))
         if not grown:
             return
         beams = sorted(grown, key=lambda t: t[0])[:width]
