@@ -6,7 +6,7 @@ from harness.hookspecs import hookimpl
 from harness.remote import RemoteBackbone
 from plugins.baselines import RandomActions, Zero
 # Learned policies: these modules import no torch until a backbone is loaded, so `list` stays fast without extras.
-from plugins.lerobot_policy import LeRobotPolicy
+from plugins.lerobot import LeRobotPolicy
 from plugins.openvla_oft import OpenVLAOFT
 from plugins.replay import Replay
 from plugins.scripted import Scripted

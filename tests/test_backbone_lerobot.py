@@ -16,8 +16,8 @@ import torch  # noqa: E402
 from harness.backbone import EpisodeContext  # noqa: E402
 from harness.errors import UsageError  # noqa: E402
 from plugins.checkpoint import folder_digest  # noqa: E402
-from plugins.lerobot_folder import inspect_folder  # noqa: E402
-from plugins.lerobot_policy import LeRobotParams, LeRobotPolicy  # noqa: E402
+from plugins.lerobot.folder import inspect_folder  # noqa: E402
+from plugins.lerobot.policy import LeRobotParams, LeRobotPolicy  # noqa: E402
 from tests.backbone_helpers import CAMERAS, libero_observation  # noqa: E402
 from tests.conftest import run_cli  # noqa: E402
 from tests.lerobot_policies import IMAGE, WRIST, save_policy  # noqa: E402
@@ -227,7 +227,7 @@ def test_diffusion_with_history_steps_one_action_at_a_time_and_repeats(folders, 
 def test_which_policies_resample_on_a_requery(folders, real_obs, tmp_path):
     """Diffusion samples noise (a re-query is a fresh sample), ACT's inference latent is zero (the same chunk);
     in step mode no policy re-samples (a second select_action would pop its queue)."""
-    from plugins.lerobot_policy import samples_at_inference
+    from plugins.lerobot.policy import samples_at_inference
 
     act = loaded(folders["act"], n_action_steps=10)
     act.reset("pick up the black bowl", CONTEXT)

@@ -22,11 +22,11 @@ import transformers  # noqa: E402,F401
 
 from harness.backbone import EpisodeContext  # noqa: E402
 from harness.errors import UsageError  # noqa: E402
-from plugins import openvla_oft_preprocess as pre  # noqa: E402
+from plugins.openvla_oft import preprocess as pre  # noqa: E402
 from plugins.checkpoint import folder_digest  # noqa: E402
 from plugins.openvla_oft import OFTParams, OpenVLAOFT  # noqa: E402
-from plugins.openvla_oft_folder import inspect_checkpoint, unnorm_key  # noqa: E402
-from plugins.openvla_oft_heads import build_action_head, build_proprio_projector  # noqa: E402
+from plugins.openvla_oft.folder import inspect_checkpoint, unnorm_key  # noqa: E402
+from plugins.openvla_oft.heads import build_action_head, build_proprio_projector  # noqa: E402
 from tests import oft_tiny_checkpoint as tiny  # noqa: E402
 from tests.backbone_helpers import libero_observation  # noqa: E402
 from tests.conftest import run_cli  # noqa: E402
@@ -134,7 +134,7 @@ def test_heads_load_from_oft_layout_with_ddp_prefix(tmp_path):
 
 # -- environment check -----------------------------------------------------------------------------------------------
 def test_environment_check_flags_causal_attention(monkeypatch):
-    from plugins.openvla_oft_env import check_environment, llama_attends_both_ways
+    from plugins.openvla_oft.env import check_environment, llama_attends_both_ways
 
     report = check_environment()
     assert report["bidirectional_llama"] is False and not report["ok"]

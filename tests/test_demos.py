@@ -18,7 +18,7 @@ from harness.demos.recorder import DemoRecorder, demo_path, load_demo
 from harness.frames import check_resize, resize_frame
 from harness.records import read_records
 from harness.plan import final_records
-from plugins.lerobot_policy import LeRobotParams, LeRobotPolicy
+from plugins.lerobot.policy import LeRobotParams, LeRobotPolicy
 from tests.backbone_helpers import libero_observation
 from tests.conftest import run_cli
 

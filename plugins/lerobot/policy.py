@@ -33,7 +33,7 @@ from harness.params import param
 from harness.reach import camera_inputs
 from harness.rng import keyed_generator
 from plugins.checkpoint import check_device, missing_modules, resolve_device, visible_gpus
-from plugins.lerobot_folder import FRAME_SHAPE, STATE_KEY, TASK_KEY, FolderPlan, inspect_folder
+from plugins.lerobot.folder import FRAME_SHAPE, STATE_KEY, TASK_KEY, FolderPlan, inspect_folder
 
 INSTALL_HINT = "pip install 'rcrm-harness[lerobot]'"
 # Policy types whose inference draws noise (lerobot 0.4.4): diffusion (DDPM/DDIM from Gaussian noise), the
