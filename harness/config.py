@@ -92,7 +92,7 @@ class RunConfig:
     init_seed: int | None = None
     # auto: one served model shared by the workers for a GPU backbone, a copy per worker otherwise (harness.shared_model)
     model_copies: str = "auto"
-    # Set by the run for its workers, never by the user: the 127.0.0.1 addresses of the shared model's servers.
+    # Set by the run for its workers, never by the user: the addresses of the shared model's servers.
     served_at: tuple[str, ...] = ()
 
     @property

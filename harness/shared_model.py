@@ -1,8 +1,8 @@
 """One served model for all of a run's workers (`--model-copies shared`, the default for a GPU backbone).
 
 A GPU backbone loaded in every worker would put N copies of the model on one GPU. Instead `run` starts one
-`rcrm-harness serve` process per visible GPU (bound to 127.0.0.1, on a free port, ending with the run), and its
-workers build `RemoteBackbone` clients pointed at them: the simulators stay on the CPUs, the model on the GPU, and
+`rcrm-harness serve` process per visible GPU (on a free port, ending with the run), and its workers (local
+processes or Ray actors) build `RemoteBackbone` clients pointed at them: the simulators stay on the CPUs, the model on the GPU, and
 the records are those of an in-process run (the client feeds the served backbone exactly what it reads in-process
 and names it in the records). CPU-only backbones keep one copy per worker unless `--model-copies shared` is given.
 """
@@ -53,7 +53,33 @@ def plan_workers(config: RunConfig, registry: Registry, workers_given: int | Non
 
 
 def uses_shared_model(config: RunConfig) -> bool:
-    return config.model_copies == "shared" and config.executor == "local" and config.workers >= 2
+    # `--workers 0` (in-process) has one copy anyway; Ray actors share the driver's servers like local workers.
+    return config.model_copies == "shared" and config.executor in ("local", "ray") and config.workers >= 2
+
+
+def serving_host(config: RunConfig) -> tuple[str, str]:
+    """(address to bind, address the workers dial). Workers on this machine (the local pool, a private Ray
+    instance) reach 127.0.0.1, and nothing else can. Actors on a Ray cluster's other nodes need this machine's
+    address on the network that leads to the cluster: `RCRM_HARNESS_SERVE_HOST` names it, else it is the local
+    address of the route to the head node (a UDP socket's `connect` picks the route and sends nothing)."""
+    address = config.address if config.executor == "ray" else None
+    if not address or address == "local":
+        return "127.0.0.1", "127.0.0.1"
+    chosen = os.environ.get("RCRM_HARNESS_SERVE_HOST")
+    if not chosen:
+        import socket
+
+        head = address.split("://", 1)[-1].rsplit(":", 1)[0]
+        if head == "auto":  # `ray start` on this machine: the cluster is reached through this machine's own address
+            head = socket.gethostname()
+        try:
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+                probe.connect((socket.gethostbyname(head), 9))
+                chosen = probe.getsockname()[0]
+        except OSError as exc:
+            raise UsageError(f"--model-copies shared on Ray cluster {address}: cannot find this machine's address "
+                             f"for the cluster's nodes ({exc}); set RCRM_HARNESS_SERVE_HOST to it") from None
+    return chosen, chosen
 
 
 def make_backbone(config: RunConfig, entry_cls: type, params: Any) -> Backbone:
@@ -97,6 +123,7 @@ def start_shared_model(config: RunConfig, gpus: int) -> SharedModel:
     import tempfile
 
     log_dir = Path(tempfile.mkdtemp(prefix="rcrm-shared-model-"))
+    bind, dial = serving_host(config)
     processes: list[subprocess.Popen] = []
     ready_files: list[Path] = []
     logs: list[str] = []
@@ -105,7 +132,7 @@ def start_shared_model(config: RunConfig, gpus: int) -> SharedModel:
             ready = log_dir / f".shared-model-{i}.port"
             ready.unlink(missing_ok=True)
             log = log_dir / f"shared-model-{i}.log"
-            cmd = [sys.executable, "-m", "harness.cli", "serve", "--backbone", config.backbone, "--host", "127.0.0.1",
+            cmd = [sys.executable, "-m", "harness.cli", "serve", "--backbone", config.backbone, "--host", bind,
                    "--port", "0", "--ready-file", str(ready), "--exit-with", str(os.getpid())]
             for key, value in config.backbone_opts:
                 cmd += ["--backbone-opt", f"{key}={value}"]
@@ -118,7 +145,7 @@ def start_shared_model(config: RunConfig, gpus: int) -> SharedModel:
                 processes.append(subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env))
             ready_files.append(ready)
             logs.append(str(log))
-        addresses = tuple(f"127.0.0.1:{_wait_ready(p, r, Path(l))}" for p, r, l in zip(processes, ready_files, logs))
+        addresses = tuple(f"{dial}:{_wait_ready(p, r, Path(l))}" for p, r, l in zip(processes, ready_files, logs))
     except BaseException:
         SharedModel(processes, (), logs).stop()
         raise

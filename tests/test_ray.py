@@ -35,3 +35,39 @@ def test_a_crash_record_says_what_the_backbone_declares_under_either_executor(tm
         assert proc.returncode == 0, proc.stderr[-3000:]
         (record,) = read_records(out / "records.jsonl")
         assert record.error["type"] == "WorkerCrashed" and record.privileged is True, executor
+
+
+def test_ray_actors_share_one_served_model(tmp_path):
+    """A GPU backbone under Ray: the actors are clients of one model the driver serves (not a copy each), and the
+    records are those of an in-process run."""
+    from harness.records import read_records
+
+    common = ("run", "--suite", "spatial", "--tasks", "0", "--episodes", "2", "--max-steps", "24", "--no-progress",
+              "--plugin", "tests.serving_plugins", "--backbone", "gpu-cam", "--backbone-opt", "gpus=1")
+    alone = runs.run_cli(*common, "--workers", "1", "--out", str(tmp_path / "alone"))
+    assert alone.returncode == 0, alone.stderr[-3000:]
+    shared = runs.run_cli(*common, "--executor", "ray", "--workers", "2", "--out", str(tmp_path / "ray"))
+    assert shared.returncode == 0, shared.stderr[-3000:]
+    manifest = json.loads((tmp_path / "ray" / "manifest.json").read_text())
+    assert manifest["config"]["model_copies"] == "shared"
+    assert manifest["backbone"]["shared_model"]["servers"] == 1
+    assert manifest["backbone"]["shared_model"]["addresses"][0].startswith("127.0.0.1:")  # a private instance
+    served = read_records(tmp_path / "ray" / "records.jsonl")
+    assert all(r.backbone_report and r.backbone_report["round_trip_ms"] for r in served)  # answered by the server
+    assert [r.comparable() for r in served] == [r.comparable() for r in read_records(tmp_path / "alone" / "records.jsonl")]
+
+
+def test_a_cluster_s_actors_dial_the_address_they_can_reach(monkeypatch):
+    from harness.cli import build_parser
+    from harness.commands.run import config_from_args
+    from harness.shared_model import serving_host
+
+    def config(*args: str):
+        parsed = build_parser().parse_args(["run", "--suite", "spatial", "--plugin", "tests.serving_plugins",
+                                            "--backbone", "gpu-cam", *args])
+        return config_from_args(parsed)[0]
+
+    assert serving_host(config("--executor", "ray")) == ("127.0.0.1", "127.0.0.1")
+    monkeypatch.setenv("RCRM_HARNESS_SERVE_HOST", "10.0.0.7")
+    assert serving_host(config("--executor", "ray", "--address", "ray://head:10001")) == ("10.0.0.7", "10.0.0.7")
+    assert serving_host(config("--workers", "2")) == ("127.0.0.1", "127.0.0.1")  # the local pool: this machine
