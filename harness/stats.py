@@ -37,12 +37,24 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-from scipy import optimize as spo
-from scipy import stats as sps
 
 DEFAULT_CONFIDENCE = 0.95
 DEFAULT_RESAMPLES = 10_000
 DEFAULT_MARGIN = 0.02
+
+
+def _scipy_stats() -> Any:
+    # SciPy is imported on first use, not with this module: every command's parser reads DEFAULT_MARGIN, and SciPy's
+    # import (~1.4 s here) would otherwise delay every run's first episode.
+    from scipy import stats
+
+    return stats
+
+
+def _scipy_optimize() -> Any:
+    from scipy import optimize
+
+    return optimize
 
 
 class UnpairedError(ValueError):
@@ -80,7 +92,7 @@ def wilson(successes: int, n: int, confidence: float = DEFAULT_CONFIDENCE) -> Ra
     _check_confidence(confidence)
     if n == 0:
         return Rate(0, 0, None, None, None, confidence)
-    ci = sps.binomtest(successes, n).proportion_ci(confidence_level=confidence, method="wilson")
+    ci = _scipy_stats().binomtest(successes, n).proportion_ci(confidence_level=confidence, method="wilson")
     return Rate(successes, n, successes / n, float(ci.low), float(ci.high), confidence)
 
 
@@ -163,9 +175,9 @@ def mcnemar_exact(guarded_only: int, unguarded_only: int) -> McNemar:
     n = b + c
     if n == 0:
         return McNemar(b, c, 0, 1.0, 1.0, 1.0)
-    two = sps.binomtest(b, n, 0.5, alternative="two-sided").pvalue
-    greater = sps.binomtest(b, n, 0.5, alternative="greater").pvalue
-    less = sps.binomtest(b, n, 0.5, alternative="less").pvalue
+    two = _scipy_stats().binomtest(b, n, 0.5, alternative="two-sided").pvalue
+    greater = _scipy_stats().binomtest(b, n, 0.5, alternative="greater").pvalue
+    less = _scipy_stats().binomtest(b, n, 0.5, alternative="less").pvalue
     return McNemar(b, c, n, float(two), float(greater), float(less))
 
 
@@ -272,11 +284,11 @@ def paired_bootstrap(
     with warnings.catch_warnings():
         # BCa is NaN (with a warning) when the observed value sits at the edge of the bootstrap distribution;
         # that case is reported as `bca=None`, so the warning adds nothing.
-        warnings.simplefilter("ignore", category=sps.DegenerateDataWarning)
+        warnings.simplefilter("ignore", category=_scipy_stats().DegenerateDataWarning)
         warnings.simplefilter("ignore", category=RuntimeWarning)
-        bca = sps.bootstrap(data, statistic, n_resamples=n_resamples, vectorized=True, paired=False,
+        bca = _scipy_stats().bootstrap(data, statistic, n_resamples=n_resamples, vectorized=True, paired=False,
                             confidence_level=confidence, method="BCa", rng=rng)
-        pct = sps.bootstrap(data, statistic, n_resamples=0, vectorized=True, paired=False,
+        pct = _scipy_stats().bootstrap(data, statistic, n_resamples=0, vectorized=True, paired=False,
                             confidence_level=confidence, method="percentile", bootstrap_result=bca, rng=rng)
     b_lo, b_hi = float(bca.confidence_interval.low), float(bca.confidence_interval.high)
     bca_interval = Interval(b_lo, b_hi) if math.isfinite(b_lo) and math.isfinite(b_hi) else None
@@ -340,7 +352,7 @@ def tango_statistic(guarded_only: Any, unguarded_only: Any, pairs: Any, delta: A
 
 
 def _z(confidence: float) -> float:
-    return float(sps.norm.ppf(0.5 + confidence / 2.0))
+    return float(_scipy_stats().norm.ppf(0.5 + confidence / 2.0))
 
 
 def score_interval(guarded_only: int, unguarded_only: int, pairs: int,
@@ -359,7 +371,7 @@ def score_interval(guarded_only: int, unguarded_only: int, pairs: int,
         return float(tango_statistic(b, c, n, delta))
 
     def bound(lo: float, hi: float, target: float) -> float:
-        return float(spo.brentq(lambda x: stat(x) - target, lo, hi, xtol=1e-12))
+        return float(_scipy_optimize().brentq(lambda x: stat(x) - target, lo, hi, xtol=1e-12))
 
     # T is decreasing in delta: the lower end is where T = z (below the point), the upper end where T = -z
     lo_edge, hi_edge = -1.0 + eps, 1.0 - eps

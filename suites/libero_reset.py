@@ -42,6 +42,10 @@ def construct(bddl_file: str, camera_size: int) -> tuple[Any, ModelSnapshot, str
     from libero.libero.envs import OffScreenRenderEnv
     from robosuite.environments.base import MujocoEnv
 
+    from suites.compiled_models import install
+
+    install()  # the scene's compiled model from the disk cache when this XML was compiled before (~2 s less)
+
     captured: list[ModelSnapshot] = []
     original = MujocoEnv.initialize_renderer
 
