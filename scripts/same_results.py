@@ -1,0 +1,64 @@
+"""Are two runs' results the same, byte for byte, once what measures time is left out?
+
+    python scripts/same_results.py OLD NEW        # two run directories, or two calibration .json files
+
+Run directories: every line of records.jsonl and summary.json; calibration files: the whole JSON. Left out: keys
+ending in `_s` or `_seconds` (wall clock), and nothing else, so the two runs must have the same `--out` basename
+(the run id is in every record). Prints `identical` and exits 0, or the first difference and exits 1.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def untimed(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: untimed(v) for k, v in value.items() if not (k.endswith("_s") or k.endswith("_seconds"))}
+    if isinstance(value, list):
+        return [untimed(v) for v in value]
+    return value
+
+
+def canonical(path: Path) -> list[str]:
+    if path.is_dir():
+        lines = [json.loads(x) for x in (path / "records.jsonl").read_text().splitlines() if x.strip()]
+        lines.append(json.loads((path / "summary.json").read_text()))
+    else:
+        lines = [json.loads(path.read_text())]
+    return [json.dumps(untimed(x), sort_keys=True) for x in lines]
+
+
+def first_difference(a: Any, b: Any, where: str = "") -> str:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b)):
+            if a.get(key) != b.get(key):
+                return first_difference(a.get(key), b.get(key), f"{where}.{key}")
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        for i, (x, y) in enumerate(zip(a, b)):
+            if x != y:
+                return first_difference(x, y, f"{where}[{i}]")
+    return f"{where or '(top)'}: {json.dumps(a)[:200]} != {json.dumps(b)[:200]}"
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) != 2:
+        print(__doc__.strip().splitlines()[2].strip(), file=sys.stderr)
+        return 2
+    old, new = (canonical(Path(p)) for p in argv)
+    if len(old) != len(new):
+        print(f"different: {len(old)} lines against {len(new)}")
+        return 1
+    for i, (a, b) in enumerate(zip(old, new)):
+        if a != b:
+            print(f"different at line {i + 1}: {first_difference(json.loads(a), json.loads(b))}")
+            return 1
+    print(f"identical ({len(old)} lines)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
