@@ -80,8 +80,10 @@ def connect(params: OpenPIParams) -> tuple[Any, dict[str, Any]]:
     deadline = time.monotonic() + params.wait_s
     while True:
         try:
+            # A long ping timeout: this process answers pings from a background thread, which gets no GIL while a
+            # scene compiles (tens of seconds on a loaded machine); the default 20 s would close a healthy link.
             ws = ws_connect(uri, compression=None, max_size=None, additional_headers=headers, proxy=None,
-                            open_timeout=max(10.0, params.wait_s), **legacy)
+                            open_timeout=max(10.0, params.wait_s), ping_interval=20, ping_timeout=300, **legacy)
             meta = unpack(ws.recv(timeout=max(10.0, params.wait_s)))
             return ws, meta if isinstance(meta, dict) else {"metadata": meta}
         except Exception as exc:  # noqa: BLE001 - refused, reset, bad handshake: retried until the deadline
@@ -216,8 +218,23 @@ class RemoteBackbone(Backbone):
             reply = self._ws.recv()
         except (ConnectionClosed, OSError) as exc:
             self._drop()
-            raise ServerConnectionLost(f"connection to {self.uri} lost during the query at step {obs.step}: "
-                                       f"{type(exc).__name__}: {exc}") from None
+            if self._report["round_trip_ms"]:  # the server held this episode's state (action queues): it is gone
+                raise ServerConnectionLost(f"connection to {self.uri} lost during the query at step {obs.step}: "
+                                           f"{type(exc).__name__}: {exc}") from None
+            # Lost before this episode's first answer: the server holds nothing of the episode yet, so a new
+            # connection loses nothing. (A connection idle through a long env build is closed by the server's
+            # keepalive when the build holds the GIL past the ping timeout: seen under Ray on a loaded machine.)
+            self._ws, self.metadata = connect(self.params)
+            self.reconnects += 1
+            self._report["reconnected_before_first_query"] = f"{type(exc).__name__}: {exc}"[:200]
+            started = time.perf_counter()
+            try:
+                self._ws.send(frame)
+                reply = self._ws.recv()
+            except (ConnectionClosed, OSError) as again:
+                self._drop()
+                raise ServerConnectionLost(f"connection to {self.uri} lost during the query at step {obs.step}, "
+                                           f"also after reconnecting: {type(again).__name__}: {again}") from None
         self._report["round_trip_ms"].append(round((time.perf_counter() - started) * 1000, 3))
         if isinstance(reply, str):
             self._drop()

@@ -109,6 +109,9 @@ class _Connection:
         return obs, ("prompt", prompt), prompt, EpisodeContext(**UNKNOWN_CONTEXT)
 
 
+PING_TIMEOUT_S = 300.0
+
+
 async def _serve(backbone: Backbone, batcher: MicroBatcher, host: str, port: int, api_key: str,
                  on_ready: Callable[[int], None], should_stop: Callable[[], bool]) -> None:
     from websockets.asyncio.server import serve
@@ -139,7 +142,11 @@ async def _serve(backbone: Backbone, batcher: MicroBatcher, host: str, port: int
         except ConnectionClosed:
             return
 
-    async with serve(handler, host, port, compression=None, max_size=None, process_request=check_request) as server:
+    # Keepalive pings stay on (a dead client's session is dropped), with a long timeout: a simulator's client answers
+    # pings from a background thread, which gets no GIL while its process compiles a scene (tens of seconds on a
+    # loaded machine), and websockets' default 20 s then closes a healthy connection.
+    async with serve(handler, host, port, compression=None, max_size=None, process_request=check_request,
+                     ping_interval=20, ping_timeout=PING_TIMEOUT_S) as server:
         bound = server.sockets[0].getsockname()[1]
         on_ready(int(bound))
         while not should_stop():

@@ -2,9 +2,10 @@
 
     python scripts/same_results.py OLD NEW        # two run directories, or two calibration .json files
 
-Run directories: every line of records.jsonl and summary.json; calibration files: the whole JSON. Left out: keys
-ending in `_s` or `_seconds` (wall clock), and nothing else, so the two runs must have the same `--out` basename
-(the run id is in every record). Prints `identical` and exits 0, or the first difference and exits 1.
+Run directories: every line of records.jsonl and summary.json; calibration files: the whole JSON but its three
+provenance keys (`created`, `run_dir`, `command`: when and where it was made). Left out everywhere: keys ending in
+`_s` or `_seconds` (wall clock), and nothing else, so the two runs must have the same `--out` basename (the run id
+is in every record). Prints `identical` and exits 0, or the first difference and exits 1.
 """
 
 from __future__ import annotations
@@ -13,6 +14,9 @@ import json
 import sys
 from pathlib import Path
 from typing import Any
+
+
+PROVENANCE = ("created", "run_dir", "command")
 
 
 def untimed(value: Any) -> Any:
@@ -28,7 +32,8 @@ def canonical(path: Path) -> list[str]:
         lines = [json.loads(x) for x in (path / "records.jsonl").read_text().splitlines() if x.strip()]
         lines.append(json.loads((path / "summary.json").read_text()))
     else:
-        lines = [json.loads(path.read_text())]
+        document = json.loads(path.read_text())
+        lines = [{k: v for k, v in document.items() if k not in PROVENANCE}]
     return [json.dumps(untimed(x), sort_keys=True) for x in lines]
 
 

@@ -218,3 +218,26 @@ def test_serve_refuses_what_cannot_be_served_in_one_line():
     assert "privileged" in privileged.stderr
     bad = run_cli("serve", "--backbone", "zero", "--max-batch", "0", "--port", "0")
     assert bad.returncode == 2 and "--max-batch 0: must be auto or an integer >= 1" in bad.stderr
+
+
+def test_a_connection_lost_before_the_episode_s_first_answer_is_reopened(tmp_path, spatial_suite):
+    """Before an episode's first answer the server holds nothing of it, so a lost link (a keepalive that timed out
+    while the env was built) is reopened and the query sent again; after it, the loss is the episode's error."""
+    from harness.backbone import EpisodeContext
+    from harness.remote import OpenPIParams, RemoteBackbone, ServerConnectionLost
+
+    server = plain_server(tmp_path)
+    try:
+        backbone = RemoteBackbone(OpenPIParams(port=server.port, wait_s=30))
+        backbone.load()
+        backbone.reset("put the bowl on the plate", EpisodeContext(suite="libero_spatial", task_id=0, task_name="t0", init_index=0, seed=0, arm="unguarded", max_steps=20))
+        obs = libero_observation(spatial_suite)
+        backbone._ws.close()  # the link dies while the episode has had no answer
+        assert backbone.act(obs).shape[1] == 7
+        report = backbone.episode_report()
+        assert "reconnected_before_first_query" in report and len(report["round_trip_ms"]) == 1
+        backbone._ws.close()  # now the server has answered this episode once
+        with pytest.raises(ServerConnectionLost, match="lost during the query"):
+            backbone.act(obs)
+    finally:
+        server.stop()
