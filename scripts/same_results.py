@@ -3,8 +3,8 @@
     python scripts/same_results.py OLD NEW        # two run directories, or two calibration .json files
 
 Run directories: every line of records.jsonl and summary.json; calibration files: the whole JSON but its three
-provenance keys (`created`, `run_dir`, `command`: when and where it was made). Left out everywhere: keys ending in
-`_s` or `_seconds` (wall clock), and nothing else, so the two runs must have the same `--out` basename (the run id
+provenance keys (`created`, `run_dir`, `command`: when and where it was made). Left out everywhere: keys with a unit of
+time among their words (`wall_s`, `wall_s_mean`, `round_trip_ms`: wall clock), and nothing else, so the two runs must have the same `--out` basename (the run id
 is in every record). Prints `identical` and exits 0, or the first difference and exits 1.
 """
 
@@ -19,9 +19,14 @@ from typing import Any
 PROVENANCE = ("created", "run_dir", "command")
 
 
+def is_timing(key: str) -> bool:
+    """`wall_s`, `wall_s_mean`, `backbone_s`, `round_trip_ms`, `load_seconds`: a unit of time among its words."""
+    return bool({"s", "ms", "seconds"} & set(key.split("_")))
+
+
 def untimed(value: Any) -> Any:
     if isinstance(value, dict):
-        return {k: untimed(v) for k, v in value.items() if not (k.endswith("_s") or k.endswith("_seconds"))}
+        return {k: untimed(v) for k, v in value.items() if not is_timing(k)}
     if isinstance(value, list):
         return [untimed(v) for v in value]
     return value

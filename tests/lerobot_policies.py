@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from harness.backbone import EpisodeContext
+
 import torch
 
 IMAGE = "observation.images.image"
@@ -43,3 +45,15 @@ def save_policy(folder: Path, kind: str, size: int = 256, **overrides) -> Path:
     for part in (policy, preprocessor, postprocessor):
         part.save_pretrained(folder)
     return folder
+
+
+CONTEXT = EpisodeContext("libero_spatial", 0, "t0", 0, 0, "unguarded", 220)
+
+
+def loaded(folder: Path, **opts):
+    """A saved policy folder loaded through `--backbone lerobot`'s own class, on the CPU."""
+    from plugins.lerobot import LeRobotParams, LeRobotPolicy
+
+    backbone = LeRobotPolicy(LeRobotParams(path=str(folder), device="cpu", **opts))
+    backbone.load()
+    return backbone

@@ -20,9 +20,8 @@ from plugins.lerobot.folder import inspect_folder  # noqa: E402
 from plugins.lerobot.policy import LeRobotParams, LeRobotPolicy  # noqa: E402
 from tests.backbone_helpers import CAMERAS, libero_observation  # noqa: E402
 from tests.conftest import run_cli  # noqa: E402
-from tests.lerobot_policies import IMAGE, WRIST, save_policy  # noqa: E402
+from tests.lerobot_policies import CONTEXT, IMAGE, WRIST, loaded, save_policy  # noqa: E402
 
-CONTEXT = EpisodeContext("libero_spatial", 0, "t0", 0, 0, "unguarded", 220)
 
 
 @pytest.fixture(scope="module")
@@ -36,12 +35,6 @@ def folders(tmp_path_factory):
 @pytest.fixture(scope="module")
 def real_obs(spatial_suite):
     return libero_observation(spatial_suite)
-
-
-def loaded(folder: Path, **opts) -> LeRobotPolicy:
-    backbone = LeRobotPolicy(LeRobotParams(path=str(folder), device="cpu", **opts))
-    backbone.load()
-    return backbone
 
 
 # -- the folder, before anything loads ------------------------------------------------------------------------------

@@ -13,7 +13,7 @@ from harness.config import parse_index_list
 from harness.errors import UsageError
 from harness.params import param, parse_params
 from harness.records import RecordError, record_from_json
-from tests.test_records import make_record
+from tests.record_helpers import make_record
 
 
 @given(st.lists(st.integers(0, 49), min_size=1, max_size=20, unique=True))

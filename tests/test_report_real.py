@@ -15,7 +15,7 @@ from harness.stats import non_inferiority
 from harness.summary import summarize
 from tests.conftest import run_cli
 from tests.report_runs import independent_summary, real_run
-from tests.test_report import parse_report
+from tests.report_html import parse_report
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ from harness.records import read_records
 from tests.backbone_helpers import libero_observation
 from tests.conftest import run_cli
 from tests.lerobot_policies import save_policy
-from tests.test_backbone_lerobot import CONTEXT, loaded
+from tests.lerobot_policies import CONTEXT, loaded
 
 
 @pytest.fixture(scope="module")
