@@ -54,11 +54,62 @@ class StressCondition:
 
     @property
     def stress_id(self) -> str:
+        """`a@3+b@3`, with `#` and a hash of the overrides when there are any; `none` without stressors."""
         if not self.stressors:
             return "none"
-        label = "+".join(f"{name}@{sev}" for name, sev, _ in self.stressors)
+        return "+".join(f"{name}@{sev}" for name, sev, _ in self.stressors) + self._overrides_suffix()
+
+    def _overrides_suffix(self) -> str:
         overrides = [(n, o) for n, _, o in self.stressors if o]
-        return f"{label}#{stable_hash(repr(overrides), digits=6)}" if overrides else label
+        return f"#{stable_hash(repr(overrides), digits=6)}" if overrides else ""
+
+    @property
+    def label(self) -> str:
+        """The condition without its severities (`a+b#1f2e3d`): what a severity sweep keeps fixed."""
+        if not self.stressors:
+            return "none"
+        return "+".join(name for name, _, _ in self.stressors) + self._overrides_suffix()
+
+    @property
+    def severity(self) -> int | None:
+        """The common level when every stressor has the same one (a sweep's point), else None."""
+        levels = {sev for _, sev, _ in self.stressors}
+        return levels.pop() if len(levels) == 1 else None
+
+    @property
+    def slug(self) -> str:
+        """`a3_b3` (`none` without stressors): the condition in a default run directory name."""
+        return "_".join(f"{name}{sev}" for name, sev, _ in self.stressors) or "none"
+
+    def describe(self) -> dict[str, Any]:
+        """The summary's `stress` entry: label, common severity, and (name, severity) per stressor."""
+        return {"label": self.label, "severity": self.severity,
+                "parts": [[name, sev] for name, sev, _ in self.stressors]}
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form for the manifest (`config.conditions`); `from_dict` reads it back to the same condition."""
+        return {"id": self.stress_id,
+                "stressors": [{"name": name, "severity": sev, "overrides": dict(overrides)}
+                              for name, sev, overrides in self.stressors]}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "StressCondition":
+        """The condition `to_dict` wrote; refuses an entry whose `id` no longer matches its stressors (an edited
+        manifest would otherwise resume under another condition's records)."""
+        condition = cls(tuple((str(s["name"]), int(s["severity"]), tuple((str(k), v) for k, v in s["overrides"].items()))
+                              for s in data["stressors"]))
+        if "id" in data and data["id"] != condition.stress_id:
+            raise ValueError(f"stress condition {data['id']!r} lists stressors that make {condition.stress_id!r}")
+        return condition
+
+    @classmethod
+    def all_from_config(cls, config: dict[str, Any]) -> tuple["StressCondition", ...]:
+        """The conditions of a manifest's `config` (its `conditions`, or `conditions_full` in manifests written
+        before conditions serialised themselves, where `conditions` held only the ids)."""
+        if "conditions_full" in config:
+            return tuple(cls(tuple((n, s, tuple(map(tuple, o))) for n, s, o in c)) for c in config["conditions_full"]) \
+                or (cls(),)
+        return tuple(cls.from_dict(c) for c in config.get("conditions", [])) or (cls(),)
 
 
 @dataclass(frozen=True)
@@ -101,7 +152,7 @@ class RunConfig:
 
     def as_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
-        d["conditions"] = [c.stress_id for c in self.conditions]
+        d["conditions"] = [c.to_dict() for c in self.conditions]
         return d
 
 

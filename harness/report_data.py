@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from harness.config import StressCondition
 from harness.plan import final_records
 from harness.records import EpisodeRecord, RecordError, read_records
 from harness.stats import DEFAULT_MARGIN
@@ -60,5 +61,9 @@ def load_run(directory: str | os.PathLike[str], *, margin: float = DEFAULT_MARGI
         kwargs: dict[str, Any] = {"margin": margin}
         if n_resamples is not None:
             kwargs["n_resamples"] = n_resamples
-        summary = summarize(records, **kwargs)
+        try:
+            conditions = StressCondition.all_from_config(manifest.get("config", {}))
+        except (ValueError, KeyError, TypeError) as exc:
+            raise RunDirError(f"{manifest_path} has an unreadable stress condition ({exc})") from None
+        summary = summarize(records, stress_conditions=conditions, **kwargs)
     return RunData(d, manifest, records, summary)

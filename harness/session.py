@@ -36,7 +36,7 @@ RESULTS_ROOT = Path("results")
 def default_run_id(config: RunConfig) -> str:
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     guard = "paired" if config.guard else "unguarded"
-    stress = config.conditions[0].stress_id.split("#")[0].replace("+", "_").replace("@", "")
+    stress = config.conditions[0].slug
     if len(config.conditions) > 1:
         stress += "-sweep"
     return f"{stamp}-{config.suite}-{config.backbone}-{stress}-{guard}"
@@ -119,16 +119,18 @@ def load_resume_config(run_dir: Path) -> tuple[RunConfig, list[str]]:
     data = json.loads(path.read_text())
     cfg = dict(data["config"])
     cmd = data.get("command", [])[1:]
-    conds = []
-    for cond in cfg.pop("conditions_full", None) or []:
-        conds.append(StressCondition(tuple((n, s, tuple(map(tuple, o))) for n, s, o in cond)))
+    try:
+        conditions = StressCondition.all_from_config(cfg)
+    except (ValueError, KeyError, TypeError) as exc:
+        raise UsageError(f"--resume {run_dir}: manifest.json has an unreadable stress condition ({exc})") from None
     cfg.pop("conditions", None)
+    cfg.pop("conditions_full", None)  # manifests written before conditions serialised themselves
     cfg.pop("served_at", None)  # a finished run's server addresses mean nothing to its resumption
     for key in ("tasks", "inits", "plugins"):
         cfg[key] = tuple(cfg[key])
     for key in ("backbone_opts", "guard_opts"):
         cfg[key] = tuple(tuple(x) for x in cfg[key])
-    return RunConfig(**cfg, conditions=tuple(conds) or (StressCondition(),)), cmd
+    return RunConfig(**cfg, conditions=conditions), cmd
 
 
 def execute(
@@ -157,7 +159,6 @@ def execute(
         executor.start(plan(config))
     try:
         manifest = build_manifest(argv, run_id, config, resolved, registry)
-        manifest["config"]["conditions_full"] = [list(c.stressors) for c in config.conditions]
         reach = condition_reach(resolved)
         manifest["reach"] = reach
         if executor is None:
@@ -217,7 +218,7 @@ def execute(
         finally:
             bar.close()
     records = finalize_records(config, records_path)
-    summary = summarize(final_records(records))
+    summary = summarize(final_records(records), stress_conditions=config.conditions)
     summary["run_id"] = run_id
     summary["env_constructions"] = getattr(executor, "env_constructions", None)
     write_json_atomic(run_dir / "summary.json", summary)

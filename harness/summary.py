@@ -7,7 +7,7 @@ A script reads the statistics from here without recomputing them:
                                              per_task, mcnemar (with p_holm), bootstrap, score_interval,
                                              interval (the one a reader is shown, with its method and why),
                                              non_inferiority (verdict shown/regression/inconclusive), error
-    conditions[stress_id]["stress"]          label and severity (parsed from the stress id)
+    conditions[stress_id]["stress"]          label, severity and parts, from the run's `StressCondition`
     conditions[stress_id]["reach"]           status ("reaches", "does not reach", "unknown") and per stressor, from
                                              the records (absent for a condition without stressors)
     sweeps[label]                            [{severity, stress_id}, ...] when a run swept severities
@@ -19,9 +19,9 @@ and no difference, interval or test (a silently smaller sample would look like a
 
 from __future__ import annotations
 
-import re
 from collections import defaultdict
-from typing import Any
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any
 
 from harness.reach import reach_from_records
 from harness.records import EpisodeRecord
@@ -40,16 +40,19 @@ from harness.stats import (
     wilson,
 )
 
+if TYPE_CHECKING:
+    from harness.config import StressCondition
+
 SCHEMA_VERSION = 1  # keys were only added since the first version; readers of version 1 keep working
 BOOTSTRAP_KEY = "rcrm-harness/summary/paired-bootstrap"
 MIN_DISCORDANT_FOR_BOOTSTRAP = 10
 GUARD_COST_FIELDS = ("interventions", "extra_queries", "added_latency_s")
-_STRESS_PART = re.compile(r"^(?P<name>[^@]+)@(?P<sev>\d+)$")
 
 
 def summarize(
     records: list[EpisodeRecord],
     *,
+    stress_conditions: Iterable[StressCondition] = (),
     n_resamples: int = DEFAULT_RESAMPLES,
     confidence: float = DEFAULT_CONFIDENCE,
     margin: float = DEFAULT_MARGIN,
@@ -59,7 +62,10 @@ def summarize(
 
     `records` are the final records (`harness.plan.final_records`). The bootstrap of each condition draws from
     `keyed_generator(BOOTSTRAP_KEY, seed, stress_id)`, so the same records always give the same summary.
+    `stress_conditions` are the run's (its config's, or its manifest's): they describe themselves in each entry's
+    `stress`; a condition id among the records but not among them is described by its id alone.
     """
+    known = {c.stress_id: c for c in stress_conditions}
     by_condition: dict[str, list[EpisodeRecord]] = defaultdict(list)
     for r in records:
         by_condition[r.stress_id].append(r)
@@ -67,7 +73,7 @@ def summarize(
     for stress_id, recs in by_condition.items():
         arms = {arm: arm_summary([r for r in recs if r.arm == arm], confidence)
                 for arm in sorted({r.arm for r in recs})}
-        entry: dict[str, Any] = {"arms": arms, "stress": parse_stress_id(stress_id)}
+        entry: dict[str, Any] = {"arms": arms, "stress": describe_condition(stress_id, known.get(stress_id))}
         reach = reach_from_records(r.stress for r in recs)
         if reach is not None:  # "does not reach": the condition ran clean episodes under a stress label
             entry["reach"] = reach
@@ -242,23 +248,12 @@ def paired_counts(records: list[EpisodeRecord]) -> dict[str, Any]:
     return out
 
 
-def parse_stress_id(stress_id: str) -> dict[str, Any]:
-    """`"a@3+b@3#1f2e3d"` -> label `"a+b#1f2e3d"`, severity 3, parts [(a, 3), (b, 3)]; `"none"` -> severity None.
-
-    `severity` is the common level when every stressor of the condition has the same one (a sweep), else None.
-    """
-    if stress_id == "none":
-        return {"label": "none", "severity": None, "parts": []}
-    body, _, suffix = stress_id.partition("#")
-    parts = []
-    for piece in body.split("+"):
-        m = _STRESS_PART.match(piece)
-        if not m:
-            return {"label": stress_id, "severity": None, "parts": []}
-        parts.append([m.group("name"), int(m.group("sev"))])
-    levels = {sev for _, sev in parts}
-    label = "+".join(name for name, _ in parts) + (f"#{suffix}" if suffix else "")
-    return {"label": label, "severity": levels.pop() if len(levels) == 1 else None, "parts": parts}
+def describe_condition(stress_id: str, condition: StressCondition | None) -> dict[str, Any]:
+    """The summary's `stress` entry: what the condition says of itself (`StressCondition.describe`); for an id the
+    run did not declare, the id as its label and no severity (so it joins no sweep)."""
+    if condition is None:
+        return {"label": stress_id, "severity": None, "parts": []}
+    return condition.describe()
 
 
 def sweeps(conditions: dict[str, Any]) -> dict[str, list[dict[str, Any]]]:

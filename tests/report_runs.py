@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.config import RunConfig, resolve
+from harness.config import RunConfig, StressCondition, resolve
 from harness.manifest import build_manifest
 from harness.records import EpisodeRecord, write_json_atomic, write_records_atomic
 from harness.registry import build_registry
@@ -56,7 +56,16 @@ def manifest(run_id: str, *, tasks: Iterable[int], inits: Iterable[int], guard: 
     if stress is not None:
         m["stress"] = copy.deepcopy(stress)
         m["protocol"]["stress"] = copy.deepcopy(stress)
+        # The conditions as a real run's manifest declares them (the summary reads their labels and severities).
+        m["config"]["conditions"] = [c.to_dict() for c in conditions_of(stress)]
     return m
+
+
+def conditions_of(stress: dict[str, list]) -> tuple[StressCondition, ...]:
+    """The `StressCondition`s behind manifest `stress` entries (constructed ones have no overrides)."""
+    out = tuple(StressCondition(tuple((d["name"], d["severity"], ()) for d in desc)) for desc in stress.values())
+    assert [c.stress_id for c in out] == list(stress), "constructed stress entries must be keyed by their ids"
+    return out
 
 
 def write_run(directory: Path, records: list[EpisodeRecord], m: dict[str, Any]) -> Path:

@@ -15,11 +15,13 @@ from PIL import Image
 
 from harness.cli import main as cli_main
 from harness.records import read_records
+from harness.report_data import load_run
 from harness.plan import final_records
 from harness.summary import summarize
 from tests.conftest import run_cli
 from tests.report_runs import (
     chromium,
+    conditions_of,
     episode,
     independent_summary,
     manifest,
@@ -99,7 +101,8 @@ def _clean_run(directory: Path, *, harm: float, rescue: float, seed_rng: int, gu
 
 
 def test_summary_keeps_old_keys_and_adds_statistics(sweep_run):
-    s = summarize(final_records(read_records(sweep_run / "records.jsonl")))
+    declared = conditions_of(sweep_stress("action_noise", SEVERITIES))
+    s = summarize(final_records(read_records(sweep_run / "records.jsonl")), stress_conditions=declared)
     entry = s["conditions"]["none"]
     for arm in ("unguarded", "guarded"):
         assert {"successes", "episodes", "errors", "per_task", "wilson", "success_rate"} <= set(entry["arms"][arm])
@@ -121,8 +124,15 @@ def test_summary_keeps_old_keys_and_adds_statistics(sweep_run):
     cost = entry["arms"]["guarded"]["guard_cost"]
     assert cost["interventions"]["reported"] == 100
     # the summary is a pure function of the records: computing it twice gives the same JSON
-    again = summarize(final_records(read_records(sweep_run / "records.jsonl")))
+    again = summarize(final_records(read_records(sweep_run / "records.jsonl")), stress_conditions=declared)
     assert json.dumps(again, sort_keys=True) == json.dumps(s, sort_keys=True)
+    # ... and `report`/`check` read the same conditions from the manifest
+    assert json.dumps(load_run(sweep_run).summary, sort_keys=True) == json.dumps(s, sort_keys=True)
+    # an id the run never declared is described by its id alone and joins no sweep (no parsing of ids)
+    undeclared = summarize(final_records(read_records(sweep_run / "records.jsonl")))
+    assert undeclared["conditions"]["action_noise@2"]["stress"] == {"label": "action_noise@2", "severity": None,
+                                                                    "parts": []}
+    assert undeclared["sweeps"] == {}
 
 
 def test_summary_matches_an_independent_computation(sweep_run):
