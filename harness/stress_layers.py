@@ -74,14 +74,10 @@ class ObservationStressLayer(StressLayer):
         if self._last is not None and self._last[0] is obs:
             return self._last[1]
         out = obs
+        reading = Query(obs.step, 0)  # keyed by the step of the reading, whichever query reads it
         for s in self.stressors:
             assert isinstance(s, ObservationStressor)
-            s.query = Query(obs.step, 0)
-            s.counting = counting
-            try:
-                out = s.observation(out, s.rng(obs.step, 0))
-            finally:
-                s.counting = True
+            out = s.stress_observation(out, reading, counting=counting)
         self._last = (obs, out)
         return out
 
@@ -100,8 +96,7 @@ class ActionStressLayer(StressLayer):
         chunk = super().act(obs, query)
         for s in self.stressors:
             assert isinstance(s, ActionStressor)
-            s.query = query
-            chunk = as_chunk(s.action(chunk, s.rng(query.step, query.number)), f"stressor {s.name}")
+            chunk = as_chunk(s.stress_action(chunk, query), f"stressor {s.name}")
         return chunk
 
 

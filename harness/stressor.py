@@ -5,14 +5,15 @@ A stressor perturbs exactly one channel and knows nothing of the backbone or the
 | channel       | base class            | method                                   | when                          |
 |---------------|-----------------------|------------------------------------------|-------------------------------|
 | `instruction` | `InstructionStressor` | `instruction(text, rng) -> str`           | once per episode, at reset    |
-| `observation` | `ObservationStressor` | `observation(obs, rng) -> Observation`    | at every backbone query       |
-| `action`      | `ActionStressor`      | `action(chunk, rng) -> chunk`             | every chunk leaving the backbone, before the guard |
+| `observation` | `ObservationStressor` | `observation(obs, rng, query) -> Observation` | at every backbone query   |
+| `action`      | `ActionStressor`      | `action(chunk, rng, query) -> chunk`      | every chunk leaving the backbone, before the guard |
 | `sim`         | `SimStressor`         | `apply(sim, rng) -> None`                 | after `set_init_state`, before the wait steps |
 
 The base owns the plumbing: `rng` is a counter-based generator keyed by (run seed, suite, task, init index,
 stressor name, step, query number), so both arms of a pair see the same draw at every (step, query) they share;
-`self.note(event, step)` counts what the stressor did, and the counts land in the episode record. Sim stressors
-write model fields through `set_model` so that `restore()` undoes them when the episode ends.
+`query` (`harness.policy.Query`: the policy step and the query's number at that step, 0 = the loop's own) says where
+the call happens; `self.note(event, step)` counts what the stressor did, and the counts land in the episode record.
+Sim stressors write model fields through `set_model` so that `restore()` undoes them when the episode ends.
 
 Example, a complete third-party stressor:
 
@@ -27,13 +28,16 @@ Example, a complete third-party stressor:
         Params = FlipParams
         severities = {0: {"p": 0.0}, 1: {"p": 0.05}, 2: {"p": 0.1}, 3: {"p": 0.2}, 4: {"p": 0.3}, 5: {"p": 0.5}}
 
-        def action(self, chunk, rng):
+        def action(self, chunk, rng, query):
             flip = rng.random(len(chunk)) < self.params.p
             out = chunk.copy()
             out[flip, 6] *= -1
             for i in np.flatnonzero(flip):
-                self.note("flipped", self.query.step + int(i))
+                self.note("flipped", query.step + int(i))
             return out
+
+A stressor written to the first interface, `action(chunk, rng)` / `observation(obs, rng)` reading `self.query`,
+still works: the base sees the two-argument method and sets `self.query` before calling it.
 
 What a stressor changes, in the inputs of `harness.reach` (`camera`, `camera:<name>`, `proprio`, `instruction`,
 `sim` for the world, `action`), is declared by the class attribute `touches` or, when it depends on the parameters,
@@ -47,6 +51,7 @@ severity 0 gives the same records as no stress at all).
 from __future__ import annotations
 
 import abc
+import inspect
 from collections import Counter
 from typing import Any, ClassVar
 
@@ -89,16 +94,20 @@ class Stressor(abc.ABC):
         """The inputs this stressor changes with these parameters (default: `touches`)."""
         return cls.touches
 
+    # True for a class whose channel method has the first, two-argument form (it reads `self.query`).
+    legacy_query: ClassVar[bool] = False
+
     def __init__(self, params: Any, severity: int | None = None, run_seed: int = 0) -> None:
         self.params = params
         self.severity = severity
         self.run_seed = run_seed
         self.context: EpisodeContext | None = None
-        self.query = Query(step=0)
+        if self.legacy_query:
+            self.query = Query(step=0)
         self._events: Counter[str] = Counter()
         self._event_steps: dict[str, list[int]] = {}
-        # False while the harness replays a draw for another view of the same reading (not a new event).
-        self.counting = True
+        # False while the base replays a draw for another view of the same reading (not a new event).
+        self._counting = True
 
     # --- plumbing owned by the base -------------------------------------------------------------------------
     def begin_episode(self, context: EpisodeContext) -> None:
@@ -120,7 +129,7 @@ class Stressor(abc.ABC):
 
     def note(self, event: str, step: int | None = None) -> None:
         """Count one thing this stressor did (and at which step), for the record."""
-        if not self.counting:
+        if not self._counting:
             return
         self._events[event] += 1
         if step is not None:
@@ -160,18 +169,49 @@ class ObservationStressor(Stressor):
     # touch what the backbone reads). Empty: touch only what is present.
     cameras: ClassVar[tuple[str, ...]] = ()
 
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.legacy_query = not _takes_query(cls.observation)
+
     @abc.abstractmethod
-    def observation(self, obs: Observation, rng: np.random.Generator) -> Observation:
+    def observation(self, obs: Observation, rng: np.random.Generator, query: Query) -> Observation:
         """Return a perturbed copy of `obs` (never modify its arrays in place)."""
+
+    def stress_observation(self, obs: Observation, query: Query, *, counting: bool = True) -> Observation:
+        """What the observation layer calls: `observation` with the draw keyed by `query`. `counting=False` when the
+        layer replays the reading for another view of the same step (a guard's per-step view): events are not
+        counted twice."""
+        self._counting = counting
+        try:
+            rng = self.rng(query.step, query.number)
+            if self.legacy_query:
+                self.query = query
+                return self.observation(obs, rng)  # type: ignore[call-arg]
+            return self.observation(obs, rng, query)
+        finally:
+            self._counting = True
 
 
 class ActionStressor(Stressor):
     channel = "action"
     touches = frozenset({"action"})
 
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.legacy_query = not _takes_query(cls.action)
+
     @abc.abstractmethod
-    def action(self, chunk: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Return the chunk as the action channel delivers it (a new array; `chunk` is read-only)."""
+    def action(self, chunk: np.ndarray, rng: np.random.Generator, query: Query) -> np.ndarray:
+        """Return the chunk as the action channel delivers it (a new array; `chunk` is read-only). `query` is the
+        query that produced it: `chunk[i]` is the action for policy step `query.step + i`."""
+
+    def stress_action(self, chunk: np.ndarray, query: Query) -> np.ndarray:
+        """What the action layer calls: `action` with the draw keyed by `query`."""
+        rng = self.rng(query.step, query.number)
+        if self.legacy_query:
+            self.query = query
+            return self.action(chunk, rng)  # type: ignore[call-arg]
+        return self.action(chunk, rng, query)
 
 
 class SimStressor(Stressor):
@@ -214,6 +254,16 @@ class SimStressor(Stressor):
         for array, index, original in reversed(getattr(self, "_saved", [])):
             array[index] = original
         self._saved = []
+
+
+def _takes_query(method: Any) -> bool:
+    """Whether a channel method (`self, x, rng, query`) takes the query, or has the first form (`self, x, rng`)."""
+    params = list(inspect.signature(method).parameters.values())
+    if any(p.kind is inspect.Parameter.VAR_POSITIONAL for p in params):
+        return True
+    positional = [p for p in params if p.kind in (inspect.Parameter.POSITIONAL_ONLY,
+                                                   inspect.Parameter.POSITIONAL_OR_KEYWORD)]
+    return len(positional) >= 4 or "query" in {p.name for p in params}
 
 
 CHANNEL_BASES: dict[str, type[Stressor]] = {

@@ -47,7 +47,7 @@ class ActionNoise(StepActionStressor):
     def transform(self, action, step, number, lookup):
         axes = list(self.params.axes)
         action[axes] += self.params.std * self.draws(step, number)[axes]
-        self.tally("noised")
+        self.tally("noised", number)
         return action
 
 
@@ -91,7 +91,7 @@ class ActionBurst(StepActionStressor):
         out = np.empty(7)
         out[:6] = p.scale * d[1:7]
         out[GRIPPER] = -1.0 if d[7] < 0.5 else 1.0
-        self.tally("corrupted", step)
+        self.tally("corrupted", number, step)
         return out
 
 
@@ -127,7 +127,7 @@ class GripperFlip(StepActionStressor):
         p = self.params
         if any(self.draws(j, number) < p.p for j in range(step - p.length + 1, step + 1)) and action[GRIPPER] != 0:
             action[GRIPPER] = -action[GRIPPER]
-            self.tally("flipped", step)
+            self.tally("flipped", number, step)
         return action
 
 
@@ -162,5 +162,5 @@ class ActionDrop(StepActionStressor):
     def transform(self, action, step, number, lookup):
         if self.draws(step, number) >= self.params.p:
             return action
-        self.tally("dropped", step)
+        self.tally("dropped", number, step)
         return np.zeros(7) if self.params.mode == "zero" else np.array(lookup(step - 1), copy=True)

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from harness.backbone import DUMMY_ACTION
+from harness.policy import Query
 from harness.stressor import ActionStressor
 
 LOW, HIGH = -1.0, 1.0
@@ -63,10 +64,10 @@ class StepActionStressor(ActionStressor):
         """True when the parameters make this stressor a no-op (severity 0): then nothing is drawn or changed."""
         return False
 
-    def action(self, chunk: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def action(self, chunk: np.ndarray, rng: np.random.Generator, query: Query) -> np.ndarray:
         if self.is_identity():
             return chunk
-        start, number = self.query.step, self.query.number
+        start, number = query.step, query.number
         local: dict[int, np.ndarray] = {}
         source = np.asarray(chunk, dtype=np.float64)
         out = np.array(source, copy=True)
@@ -89,8 +90,8 @@ class StepActionStressor(ActionStressor):
             self._history.update(local)
         return deliver(source, out)
 
-    def tally(self, event: str, step: int | None = None) -> None:
-        """`note` with re-queries counted apart: `corrupted` is what the loop's own queries got,
+    def tally(self, event: str, number: int, step: int | None = None) -> None:
+        """`note` with re-queries counted apart: `corrupted` is what the loop's own queries (`number` 0) got,
         `corrupted@requery` what a guard's extra queries got. Faults that touch every action (noise, bias) are
         counted without their steps, which would only repeat every step."""
-        self.note(event if self.query.number == 0 else f"{event}@requery", step)
+        self.note(event if number == 0 else f"{event}@requery", step)

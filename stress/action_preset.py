@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from harness.params import param
+from harness.policy import Query
 from stress.action import (
     ActionBurst,
     ActionDrop,
@@ -104,11 +105,10 @@ class ActionPreset(ActionStressor):
             for part in self.parts:
                 part.begin_episode(self.context)
 
-    def action(self, chunk: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def action(self, chunk: np.ndarray, rng: np.random.Generator, query: Query) -> np.ndarray:
         out = chunk
         for part in self.parts:
-            part.query = self.query
-            out = part.action(out, rng)
+            out = part.action(out, rng, query)
         return deliver(np.asarray(chunk, dtype=np.float64), np.asarray(out, dtype=np.float64)) if self.parts else chunk
 
     def report(self) -> dict[str, Any]:

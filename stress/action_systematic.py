@@ -42,7 +42,7 @@ class ActionBias(StepActionStressor):
 
     def transform(self, action, step, number, lookup):
         action[list(self.params.axes)] += self.params.bias
-        self.tally("biased")
+        self.tally("biased", number)
         return action
 
 
@@ -71,7 +71,7 @@ class ActionScale(StepActionStressor):
 
     def transform(self, action, step, number, lookup):
         action[list(self.params.axes)] *= self.params.factor
-        self.tally("scaled")
+        self.tally("scaled", number)
         return action
 
 
@@ -101,5 +101,5 @@ class ActionDelay(StepActionStressor):
         return self.params.steps == 0
 
     def transform(self, action, step, number, lookup):
-        self.tally("delayed")
+        self.tally("delayed", number)
         return np.array(lookup(step - self.params.steps), copy=True)

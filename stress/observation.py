@@ -13,6 +13,7 @@ import numpy as np
 
 from harness.backbone import Observation
 from harness.params import param
+from harness.policy import Query
 from harness.proprio import proprio_from_robot
 from harness.stressor import ObservationStressor, severity_table
 from stress.observation_common import ImageStressor, camera_param, to_uint8
@@ -176,7 +177,7 @@ class ProprioNoise(ObservationStressor):
         joint_std=(0.0, 0.005, 0.01, 0.02, 0.05, 0.1),
     )
 
-    def observation(self, obs: Observation, rng: np.random.Generator) -> Observation:
+    def observation(self, obs: Observation, rng: np.random.Generator, query: Query) -> Observation:
         p = self.params
         if p.pos_std == p.rot_std == p.gripper_std == p.joint_std == 0.0:
             return obs
@@ -201,5 +202,5 @@ class ProprioNoise(ObservationStressor):
             proprio = proprio_from_robot(robot)
         except KeyError:
             proprio = np.array(obs.proprio, copy=True)
-        self.note("noised" if self.query.number == 0 else "noised@requery", self.query.step)
+        self.note("noised" if query.number == 0 else "noised@requery", query.step)
         return obs.replace(robot=robot, proprio=proprio)

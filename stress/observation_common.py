@@ -6,6 +6,7 @@ import numpy as np
 
 from harness.backbone import CAMERAS, Observation
 from harness.params import param
+from harness.policy import Query
 from harness.reach import camera_inputs
 from harness.stressor import ObservationStressor
 
@@ -44,16 +45,16 @@ class ImageStressor(ObservationStressor):
     def corrupt(self, image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         raise NotImplementedError
 
-    def observation(self, obs: Observation, rng: np.random.Generator) -> Observation:
+    def observation(self, obs: Observation, rng: np.random.Generator, query: Query) -> Observation:
         cams = [c for c in self.targets() if c in obs.images]
         if not cams or self.is_identity():
             return obs
         images = dict(obs.images)
         for cam in cams:
             src = obs.images[cam]
-            out = self.corrupt(src, self.rng(self.query.step, self.query.number, cam))
+            out = self.corrupt(src, self.rng(query.step, query.number, cam))
             assert out is not src, "corrupt() must return a new array"
             images[cam] = out
-            self.note(f"{cam}" if self.query.number == 0 else f"{cam}@requery", self.query.step)
+            self.note(f"{cam}" if query.number == 0 else f"{cam}@requery", query.step)
         return obs.replace(images=images)
 

@@ -8,6 +8,7 @@ import numpy as np
 
 from harness.backbone import DUMMY_ACTION, Backbone, BackboneSpec, Observation
 from harness.hookspecs import hookimpl
+from harness.policy import Query
 from harness.stressor import ObservationStressor, severity_table
 
 
@@ -56,7 +57,7 @@ class Shade(ObservationStressor):
     summary = "darkens every image it is given"
     severities = severity_table()
 
-    def observation(self, obs: Observation, rng: np.random.Generator) -> Observation:
+    def observation(self, obs: Observation, rng: np.random.Generator, query: Query) -> Observation:
         return obs.replace(images={k: v // 2 for k, v in obs.images.items()})
 
 

@@ -92,7 +92,7 @@ def test_a_malformed_declaration_is_refused():
         touches = frozenset({"pixels"})
         severities = severity_table()
 
-        def observation(self, obs, rng):
+        def observation(self, obs, rng, query):
             return obs
 
     with pytest.raises(TypeError, match="unknown input 'pixels'"):

@@ -60,13 +60,13 @@ class Blip(ActionStressor):
     Params = BlipParams
     severities = {i: {} for i in range(6)}
 
-    def action(self, chunk, rng):
+    def action(self, chunk, rng, query):
         out = np.array(chunk, copy=True)
-        if self.query.step == self.params.at and self.query.number == 0:
+        if query.step == self.params.at and query.number == 0:
             for i in self.params.idx:
                 if i < len(out):
                     out[i, 6] = -out[i, 6]
-                    self.note("flipped", self.query.step + i)
+                    self.note("flipped", query.step + i)
         return out
 
 
@@ -86,6 +86,8 @@ class BlipTwin(ActionStressor):
     severities = {i: {} for i in range(6)}
     default_severity = 5
 
+    # Written to the first stressor interface on purpose (two arguments, `self.query`): published plugins keep
+    # working, and give what the same corruption written to the current one gives.
     def action(self, chunk, rng):
         rng.random(3)  # draws something, unlike its twin
         out = np.asarray(chunk, dtype=np.float64).copy()

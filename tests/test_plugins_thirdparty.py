@@ -48,7 +48,7 @@ BAD_CLASS = textwrap.dedent(
         version = "1.0"
         severities = {0: {}, 1: {}, 2: {}, 3: {}, 4: {}}  # level 5 is missing
 
-        def action(self, chunk, rng):
+        def action(self, chunk, rng, query):
             return np.array(chunk)
 
 

@@ -11,6 +11,7 @@ from harness.guard.base import Guard
 from harness.params import NoParams, parse_params
 from harness.policy import BackboneLayer, Query
 from harness.stress_layers import build_stack
+from harness.stressor import ActionStressor, ObservationStressor, severity_table
 from stress.action import ActionBurst, ActionDrop, ActionNoise, GripperFlip
 from stress.action_preset import ActionPreset
 from stress.action_systematic import ActionBias, ActionDelay, ActionScale
@@ -41,8 +42,7 @@ def proposal(step: int, k: int = 8) -> np.ndarray:
 
 
 def deliver(s, step: int, number: int = 0, k: int = 8) -> np.ndarray:
-    s.query = Query(step, number)
-    return s.action(proposal(step, k), s.rng(step, number))
+    return s.stress_action(proposal(step, k), Query(step, number))
 
 
 @pytest.mark.parametrize("cls", ACTION_STRESSORS, ids=lambda c: c.name)
@@ -162,9 +162,8 @@ def test_delay_delivers_the_proposal_of_k_steps_earlier():
     s2 = make(ActionDelay, steps=3)
     deliver(s2, 0)
     np.testing.assert_array_equal(deliver(s2, 8), out[8:16])
-    s2.query = Query(8, 1)  # the guard's re-query at step 8 proposes something else
-    other = np.clip(proposal(8) + 0.25, -1, 1)
-    requery = s2.action(other, s2.rng(8, 1))
+    other = np.clip(proposal(8) + 0.25, -1, 1)  # the guard's re-query at step 8 proposes something else
+    requery = s2.stress_action(other, Query(8, 1))
     np.testing.assert_array_equal(requery[:3], src[5:8])
     np.testing.assert_array_equal(requery[3:], other[:5])
     np.testing.assert_array_equal(deliver(s2, 16), out[16:24])
@@ -182,8 +181,7 @@ def test_bias_and_scale_are_exact_and_clipped():
     # a value the stressor did not touch passes as it came, even out of bounds (the backbone's fault stays visible)
     wild = np.array(src)
     wild[:, 3] = 1.5
-    scale.query = Query(8)
-    np.testing.assert_array_equal(scale.action(wild, scale.rng(8, 0))[:, 3], 1.5)
+    np.testing.assert_array_equal(scale.stress_action(wild, Query(8))[:, 3], 1.5)
 
 
 def test_preset_part_equals_the_standalone_stressor():
@@ -193,6 +191,60 @@ def test_preset_part_equals_the_standalone_stressor():
         np.testing.assert_array_equal(deliver(preset, t), deliver(alone, t))
     assert preset.report()["events"]["corrupted"] == alone.report()["events"]["corrupted"] > 0
     assert preset.report()["parts"] == ["action-burst"]
+
+
+class QueryFlip(ActionStressor):
+    """Flips the gripper of a random third of the chunk, noting the steps: the query comes as an argument."""
+
+    name = "query-flip"
+    version = "1.0"
+    severities = severity_table()
+
+    def action(self, chunk, rng, query):
+        out = np.array(chunk)
+        flip = rng.random(len(out)) < 0.3
+        out[flip, 6] *= -1
+        for i in np.flatnonzero(flip):
+            self.note("flipped" if query.number == 0 else "flipped@requery", query.step + int(i))
+        return out
+
+
+class FirstInterfaceFlip(ActionStressor):
+    """The same stressor written to the first interface (two arguments, the query read from `self.query`), as
+    published plugins may still be."""
+
+    name = "query-flip"
+    version = "1.0"
+    severities = severity_table()
+
+    def action(self, chunk, rng):
+        out = np.array(chunk)
+        flip = rng.random(len(out)) < 0.3
+        out[flip, 6] *= -1
+        for i in np.flatnonzero(flip):
+            self.note("flipped" if self.query.number == 0 else "flipped@requery", self.query.step + int(i))
+        return out
+
+
+def test_a_stressor_written_to_the_first_interface_still_sees_each_query():
+    assert FirstInterfaceFlip.legacy_query and not QueryFlip.legacy_query and not ActionNoise.legacy_query
+    new, old = make(QueryFlip), make(FirstInterfaceFlip)
+    for step in range(0, 64, 8):
+        for number in (0, 1):
+            np.testing.assert_array_equal(deliver(new, step, number), deliver(old, step, number))
+    assert new.report()["events"] == old.report()["events"] and new.report()["events"]["flipped@requery"] > 0
+    assert new.report()["event_steps"] == old.report()["event_steps"]
+    assert max(old.report()["event_steps"]["flipped"]) > 8  # the steps came from each query, not from step 0
+
+    class FirstInterfaceObservation(ObservationStressor):
+        name = "first-interface-observation"
+        version = "1.0"
+        severities = severity_table()
+
+        def observation(self, obs, rng):
+            return obs
+
+    assert FirstInterfaceObservation.legacy_query and not ProprioNoise.legacy_query
 
 
 # --- in a real episode, through the real layers ---------------------------------------------------------------------

@@ -40,8 +40,7 @@ def make(cls, severity=None, **overrides):
 
 
 def apply(s, obs, step=0, number=0):
-    s.query = Query(step, number)
-    return s.observation(obs, s.rng(step, number))
+    return s.stress_observation(obs, Query(step, number))
 
 
 @pytest.mark.parametrize("cls", IMAGE_STRESSORS + (ProprioNoise,), ids=lambda c: c.name)

@@ -20,6 +20,7 @@ import numpy as np
 from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
 from harness.hookspecs import hookimpl
 from harness.params import param
+from harness.policy import Query
 from harness.stressor import ObservationStressor, SimStressor
 
 DIGESTS_ENV = "RCRM_TEST_DIGESTS"
@@ -82,7 +83,7 @@ class DigestProbe(ObservationStressor):
     cameras = ("robot0_eye_in_hand",)
     severities = {0: {"add": 0}, 1: {"add": 1}, 2: {"add": 2}, 3: {"add": 3}, 4: {"add": 4}, 5: {"add": 5}}
 
-    def observation(self, obs: Observation, rng: np.random.Generator) -> Observation:
+    def observation(self, obs: Observation, rng: np.random.Generator, query: Query) -> Observation:
         images = dict(obs.images)
         for cam, img in obs.images.items():
             _log("stressor", obs.step, cam, digest(img), self.context)
