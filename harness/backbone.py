@@ -37,18 +37,31 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from harness.params import NoParams
+from harness.params import NoParams, param
 
 ACTION_DIM = 7
 DUMMY_ACTION = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
 CAMERAS = ("agentview", "robot0_eye_in_hand")
+# The one option name for how many actions a query returns (`--backbone-opt chunk_size=K`), whatever the backbone.
+CHUNK_SIZE = "chunk_size"
+
+
+def chunk_size_param(default: int, *, lo: int = 1, hi: int = 64, help: str = "actions per query, executed open loop",
+                     aliases: tuple[str, ...] = ()) -> Any:
+    """The `Params` field of a backbone whose chunk is configurable; name the field `chunk_size` (`CHUNK_SIZE`), so
+    that the same option means the same thing for every backbone. `spec().chunk_size` is then what the backbone
+    declares, and the harness refuses (an error record, `BadChunk`) any chunk longer than that. `aliases`: the
+    option's earlier name in this backbone, still accepted."""
+    return param(default, lo=lo, hi=hi, help=help, aliases=aliases)
+
 
 
 @dataclass(frozen=True)
 class BackboneSpec:
     """What a backbone declares about itself; the harness checks it before episode one.
 
-    chunk_size: actions per query, executed open loop (OFT: 8).
+    chunk_size: actions per query, executed open loop (OFT: 8); a longer chunk from `act` is refused (`BadChunk`).
+        A backbone whose chunk is configurable takes it as the option `chunk_size` (`chunk_size_param`).
     cameras: which cameras it reads (subset of `CAMERAS`); only these are rendered for it.
     privileged: reads simulator state a real robot would not have (object poses, the BDDL goal).
     proprio: whether it reads the 8-D proprio vector.

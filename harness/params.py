@@ -31,9 +31,11 @@ def param(
     hi: float | None = None,
     choices: tuple[Any, ...] | None = None,
     help: str = "",
+    aliases: tuple[str, ...] = (),
 ) -> Any:
-    """A dataclass field with a documented range (inclusive) or set of choices."""
-    metadata = {"lo": lo, "hi": hi, "choices": choices, "help": help}
+    """A dataclass field with a documented range (inclusive) or set of choices. `aliases`: earlier names of the
+    parameter that users may still give (commands written before a rename keep working)."""
+    metadata = {"lo": lo, "hi": hi, "choices": choices, "help": help, "aliases": tuple(aliases)}
     if isinstance(default, (list, dict, set)):
         raise TypeError("parameter defaults must be immutable; use a tuple")
     return dataclasses.field(default=default, metadata=metadata)
@@ -65,7 +67,10 @@ def describe(cls: type) -> list[tuple[str, str, Any, str, str]]:
     hints = _field_types(cls)
     rows = []
     for f in dataclasses.fields(cls):
-        rows.append((f.name, _type_name(hints[f.name]), f.default, _describe_range(f.metadata), f.metadata.get("help", "")))
+        text = f.metadata.get("help", "")
+        if f.metadata.get("aliases"):
+            text += f" (also accepted as {', '.join(f.metadata['aliases'])})"
+        rows.append((f.name, _type_name(hints[f.name]), f.default, _describe_range(f.metadata), text))
     return rows
 
 
@@ -152,13 +157,20 @@ def parse_params(cls: type, raw: Mapping[str, Any], *, owner: str, base: Any = N
     hints = _field_types(cls)
     start = base if base is not None else cls()
     values = {name: getattr(start, name) for name in fields}
-    for name, value in raw.items():
+    renamed = {alias: f.name for f in fields.values() for alias in f.metadata.get("aliases", ())}
+    for typed, value in raw.items():
+        name = typed
+        if name in renamed:
+            field_name = renamed[name]
+            if field_name in raw:
+                raise UsageError(f"{owner}.{name}: {name} is the earlier name of {field_name}; give only {field_name}")
+            name = field_name
         if name not in fields:
             known = ", ".join(sorted(fields)) or "none"
             raise UsageError(
                 f"{owner}.{name}: unknown parameter.{did_you_mean(name, fields)} Parameters of {owner}: {known}"
             )
-        where = f"{owner}.{name}={value}"
+        where = f"{owner}.{typed}={value}"
         try:
             converted = _convert(value, hints[name], where)
         except UsageError as exc:
@@ -175,9 +187,13 @@ def validate_defaults(cls: type, owner: str) -> None:
     if not (dataclasses.is_dataclass(cls) and cls.__dataclass_params__.frozen):  # type: ignore[attr-defined]
         raise TypeError(f"{owner}: parameters must be a frozen dataclass")
     hints = _field_types(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
     for f in dataclasses.fields(cls):
         if f.default is dataclasses.MISSING:
             raise TypeError(f"{owner}.{f.name}: every parameter needs a default")
+        clash = names.intersection(f.metadata.get("aliases", ()))
+        if clash:
+            raise TypeError(f"{owner}.{f.name}: alias {sorted(clash)[0]!r} is another parameter's name")
         try:
             _check_range(_convert(f.default, hints[f.name], f"{owner}.{f.name}"), f.metadata, f"{owner}.{f.name}")
         except UsageError as exc:

@@ -8,8 +8,8 @@ Against an OpenPI server each query sends exactly what OpenPI's LIBERO client (`
     observation/state        eef position (3), axis-angle of the eef quaternion (3), gripper qpos (2): float64
     prompt                   the instruction
 
-and executes the first `replan_steps` (5) of the `actions` it gets back (fewer is an error, as OpenPI's client
-asserts). Against `rcrm-harness serve` (its metadata says `rcrm_harness`), the client sends what the served backbone
+and executes the first `chunk_size` (OpenPI's `replan_steps`, 5; `replan_steps=K` is still accepted) of the
+`actions` it gets back (fewer is an error, as OpenPI's client asserts). Against `rcrm-harness serve` (its metadata says `rcrm_harness`), the client sends what the served backbone
 reads in-process (frames at the env's resolution, the robot entries, the episode's context) and executes its chunk
 whole, so that records equal an in-process run's.
 
@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.backbone import CAMERAS, Backbone, BackboneSpec, EpisodeContext, Observation
+from harness.backbone import CAMERAS, Backbone, BackboneSpec, EpisodeContext, Observation, chunk_size_param
 from harness.errors import UsageError
 from harness.params import param
 from harness.serve import EPISODE_KEY, IMAGE_KEYS, META_KEY, PROMPT_KEY, ROBOT_KEY, STATE_KEY, STEP_KEY
@@ -45,8 +45,9 @@ class OpenPIParams:
     port: int = param(8000, lo=0, hi=65535, help="server port (0: none, the host URI says it)")
     api_key: str = param("", help="sent as `Authorization: Api-Key KEY`, as OpenPI's client does (default: "
                          "$RCRM_HARNESS_API_KEY; options are written to the manifest, the environment is not)")
-    replan_steps: int = param(5, lo=1, hi=10_000, help="actions executed per query (OpenPI's LIBERO client: 5); "
-                              "an rcrm-harness server's chunk runs whole")
+    chunk_size: int = chunk_size_param(5, hi=10_000, aliases=("replan_steps",),
+                                       help="actions executed per query (OpenPI's LIBERO client's replan_steps: 5); "
+                                       "an rcrm-harness server's chunk runs whole")
     resize: int = param(224, lo=0, hi=4096, help="resize_with_pad size of both cameras (OpenPI: 224; 0 = as rendered); "
                         "an rcrm-harness server gets frames as rendered")
     wait_s: float = param(0.0, lo=0.0, hi=86_400.0, help="how long to wait for the server to accept a connection")
@@ -163,7 +164,7 @@ class RemoteBackbone(Backbone):
             s = served["spec"]
             return BackboneSpec(chunk_size=int(s["chunk_size"]), cameras=tuple(s["cameras"]), privileged=False,
                                 proprio=bool(s["proprio"]))
-        return BackboneSpec(chunk_size=self.params.replan_steps, cameras=CAMERAS, privileged=False, proprio=True)
+        return BackboneSpec(chunk_size=self.params.chunk_size, cameras=CAMERAS, privileged=False, proprio=True)
 
     def reset(self, instruction: str, context: EpisodeContext) -> None:
         self._serial += 1
@@ -232,10 +233,11 @@ class RemoteBackbone(Backbone):
         actions = np.asarray(answer["actions"], dtype=np.float64)
         if self.served:
             return actions
-        if actions.ndim != 2 or len(actions) < self.params.replan_steps:
-            raise ValueError(f"replan_steps={self.params.replan_steps}, but the server returned actions of shape "
+        if actions.ndim != 2 or len(actions) < self.params.chunk_size:
+            # worded as before the option was renamed: the same failure gives the same record
+            raise ValueError(f"replan_steps={self.params.chunk_size}, but the server returned actions of shape "
                              f"{tuple(actions.shape)}")
-        return actions[: self.params.replan_steps]
+        return actions[: self.params.chunk_size]
 
     def _drop(self) -> None:
         try:
@@ -260,5 +262,5 @@ class RemoteBackbone(Backbone):
             "server_metadata": jsonable(self.metadata),
             "sends": ("what the served backbone reads, frames as rendered" if served else
                       f"OpenPI's LIBERO observation, images resize_with_pad {self.params.resize or 'off'}"),
-            "executes": ("the served chunk whole" if served else f"the first {self.params.replan_steps} actions"),
+            "executes": ("the served chunk whole" if served else f"the first {self.params.chunk_size} actions"),
         }

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.backbone import DUMMY_ACTION, Backbone, BackboneSpec, EpisodeContext, Observation
+from harness.backbone import DUMMY_ACTION, Backbone, BackboneSpec, EpisodeContext, Observation, chunk_size_param
 from harness.params import param
 from harness.rng import keyed_generator
 
@@ -29,7 +29,7 @@ class Zero(Backbone):
 
 @dataclass(frozen=True)
 class RandomParams:
-    chunk_size: int = param(8, lo=1, hi=64, help="actions per query")
+    chunk_size: int = chunk_size_param(8, help="actions per query")
     scale: float = param(1.0, lo=0.0, hi=1.0, help="actions are uniform in [-scale, scale] (gripper: +-1)")
 
 

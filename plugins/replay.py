@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
+from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation, chunk_size_param
 from harness.errors import UsageError
 from harness.params import param
 
@@ -15,7 +15,7 @@ from harness.params import param
 @dataclass(frozen=True)
 class ReplayParams:
     trajectory: str = param("", help="an .npz written by --save-trajectories (its 'executed' array)")
-    chunk_size: int = param(8, lo=1, hi=64, help="actions per query")
+    chunk_size: int = chunk_size_param(8, help="actions per query")
 
 
 class Replay(Backbone):

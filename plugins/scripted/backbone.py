@@ -13,8 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
-from harness.params import param
+from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation, chunk_size_param
 from plugins.scripted.control import GRIPPER_OPEN, Target, chunk, yaw_of
 from plugins.scripted.goals import SUPPORTED, SUPPORTED_NOTES, Subgoal, parse_goal
 from plugins.scripted.order import current_goal, holds
@@ -28,7 +27,7 @@ HISTORY_KEPT = 16  # phases of the last skill kept in a record's backbone_report
 
 @dataclass(frozen=True)
 class ScriptedParams:
-    chunk_size: int = param(8, lo=1, hi=32, help="actions per query, executed open loop (OFT: 8)")
+    chunk_size: int = chunk_size_param(8, hi=32, help="actions per query, executed open loop (OFT: 8)")
 
 
 class Scripted(Backbone):
