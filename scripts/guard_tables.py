@@ -132,8 +132,8 @@ def main() -> None:
             print(paired_row(name, *runs[name]))
 
     if args.figure:
-        from harness import plots
-        from harness.report_sections import forest_row
+        from harness.report import plots
+        from harness.report.sections import forest_row
 
         series: dict[str, list[Any]] = {"unguarded": [], "guarded": []}
         diffs, levels = [], []

@@ -15,7 +15,7 @@ from PIL import Image
 
 from harness.cli import main as cli_main
 from harness.records import read_records
-from harness.report_data import load_run
+from harness.report.data import load_run
 from harness.plan import final_records
 from harness.summary import summarize
 from tests.conftest import run_cli

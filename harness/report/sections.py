@@ -11,8 +11,8 @@ import os
 from pathlib import Path
 from typing import Any
 
-from harness import plots
-from harness.report_blocks import (
+from harness.report import plots
+from harness.report.blocks import (
     Details,
     Grid,
     Heading,
@@ -27,7 +27,7 @@ from harness.report_blocks import (
     pvalue,
     rate_cell,
 )
-from harness.report_data import RunData
+from harness.report.data import RunData
 from harness.video import video_path
 
 ARMS = ("unguarded", "guarded")

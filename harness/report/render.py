@@ -5,7 +5,7 @@ from __future__ import annotations
 import base64
 import html
 
-from harness.report_blocks import Details, Grid, Heading, Image, Para, Report, Table, Video
+from harness.report.blocks import Details, Grid, Heading, Image, Para, Report, Table, Video
 
 CSS = """
 body { font-family: -apple-system, "Segoe UI", Helvetica, Arial, sans-serif; margin: 2em auto; max-width: 1180px;

@@ -1,5 +1,5 @@
 """The report's building blocks (headings, paragraphs, tables, images, videos, collapsed details, image grids) and
-the number formats every section uses. Built once, rendered as Markdown and as HTML by `harness.report_render`."""
+the number formats every section uses. Built once, rendered as Markdown and as HTML by `harness.report.render`."""
 
 from __future__ import annotations
 

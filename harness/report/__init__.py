@@ -1,7 +1,7 @@
 """The run report: `report.md` and a self-contained `report.html` (plots embedded as base64 PNG).
 
-The report is built once as a list of neutral blocks (`harness.report_blocks`) by the section functions of
-`harness.report_sections`, and rendered twice (`harness.report_render`), so the Markdown and the HTML always say
+The report is built once as a list of neutral blocks (`harness.report.blocks`) by the section functions of
+`harness.report.sections`, and rendered twice (`harness.report.render`), so the Markdown and the HTML always say
 the same thing. Every number comes from `harness.summary.summarize` of the final records: the same function and
 generator keys as `summary.json`, so the report and the summary agree.
 """
@@ -10,12 +10,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from harness import plots
+from harness.report import plots
 from harness.records import write_text_atomic
-from harness.report_blocks import Heading, Image, Para, Report
+from harness.report.blocks import Heading, Image, Para, Report
 # The run's data, loaded once for every command that reads runs (check, compare, audit, report).
-from harness.report_data import RunData, RunDirError, load_run
-from harness.report_sections import condition_label, forest_row, run_sections
+from harness.report.data import RunData, RunDirError, load_run
+from harness.report.sections import condition_label, forest_row, run_sections
 from harness.stats import DEFAULT_MARGIN, holm
 
 
@@ -46,7 +46,7 @@ def build_report(runs: list[RunData], out_dir: Path, margin: float = DEFAULT_MAR
 
 def write_report(runs: list[RunData], out_dir: Path, margin: float = DEFAULT_MARGIN) -> tuple[Path, Path]:
     """Write report.md (plots as PNG files in report_plots/) and the self-contained report.html."""
-    from harness.report_render import render_html, render_markdown
+    from harness.report.render import render_html, render_markdown
 
     out_dir.mkdir(parents=True, exist_ok=True)
     report = build_report(runs, out_dir, margin)
