@@ -181,7 +181,7 @@ def test_the_batch_is_lerobot_evals_libero_observation(folders, real_obs):
 
 
 def test_a_chunk_is_what_select_action_would_execute(folders, real_obs):
-    backbone = loaded(folders["act"], n_action_steps=10)
+    backbone = loaded(folders["act"], chunk_size=10)
     backbone.reset("pick up the black bowl", CONTEXT)
     chunk = backbone.act(real_obs)
     assert backbone.spec().chunk_size == 10 and chunk.shape == (10, 7)
@@ -222,7 +222,7 @@ def test_which_policies_resample_on_a_requery(folders, real_obs, tmp_path):
     in step mode no policy re-samples (a second select_action would pop its queue)."""
     from plugins.lerobot.policy import samples_at_inference
 
-    act = loaded(folders["act"], n_action_steps=10)
+    act = loaded(folders["act"], chunk_size=10)
     act.reset("pick up the black bowl", CONTEXT)
     assert act.stochastic is False and act.describe()["stochastic"] is False
     assert np.array_equal(act.act(real_obs), act.act(real_obs))

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
+from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation, chunk_size_param
 from harness.errors import UsageError
 from harness.frames import check_resize, resize_frame
 from harness.params import param
@@ -59,7 +59,9 @@ BATCH_LIMIT = 16
 class LeRobotParams:
     path: str = param("", help="folder written by save_pretrained: config.json, model.safetensors, policy_*processor.json")
     device: str = param("auto", choices=("auto", "cpu", "cuda"), help="torch device (auto: cuda when available)")
-    n_action_steps: int = param(0, lo=0, hi=10_000, help="actions executed per query; 0 = the checkpoint's own")
+    chunk_size: int = chunk_size_param(0, lo=0, hi=10_000, aliases=("n_action_steps",),
+                                       help="actions executed per query; 0 = the checkpoint's own "
+                                       "(lerobot-eval's --policy.n_action_steps)")
     rename: tuple[str, ...] = param(
         (), help="SOURCE:TARGET key renames, e.g. observation.images.image:observation.images.front (lerobot-eval --rename_map)"
     )
@@ -89,18 +91,18 @@ class LeRobotPolicy(Backbone):
             check_resize(params.resize)
         except ValueError as exc:
             raise UsageError(f"lerobot {exc}") from None
-        inspect_folder(params.path, params.rename, params.n_action_steps, params.resize)
+        inspect_folder(params.path, params.rename, params.chunk_size, params.resize)
         check_device(params.device)
 
     @classmethod
     def reads(cls, params: LeRobotParams) -> frozenset[str]:
-        plan = inspect_folder(params.path, params.rename, params.n_action_steps, params.resize)
+        plan = inspect_folder(params.path, params.rename, params.chunk_size, params.resize)
         return (camera_inputs(plan.cameras.values()) | ({"proprio"} if plan.uses_state else set())
                 | ({"instruction"} if plan.reads_instruction else set()))
 
     def __init__(self, params: LeRobotParams) -> None:
         super().__init__(params)
-        self.plan: FolderPlan = inspect_folder(params.path, params.rename, params.n_action_steps, params.resize)
+        self.plan: FolderPlan = inspect_folder(params.path, params.rename, params.chunk_size, params.resize)
         self.step_mode = params.query == "step" or self.plan.n_obs_steps > 1 or self.plan.temporal_ensemble
         self._facts: dict[str, Any] = {}
 
@@ -118,8 +120,8 @@ class LeRobotPolicy(Backbone):
         device = resolve_device(torch, self.params.device)
         config = PreTrainedConfig.from_pretrained(folder)
         config.device = device
-        if self.params.n_action_steps:
-            config.n_action_steps = self.params.n_action_steps
+        if self.params.chunk_size:
+            config.n_action_steps = self.params.chunk_size
         policy = get_policy_class(config.type).from_pretrained(folder, config=config)
         policy.eval()
         overrides = self._processor_overrides(folder, device)
