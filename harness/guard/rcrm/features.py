@@ -151,6 +151,13 @@ def gripper_signs(actions: np.ndarray, start: float) -> np.ndarray:
     return out
 
 
+def same_gripper(a: np.ndarray, b: np.ndarray, start: float) -> bool:
+    """Whether two chunks command the gripper alike: same length, same sign at every action (a command that is
+    not finite or zero keeps the sign before it, as robosuite reads it)."""
+    a, b = sanitize(a)[0], sanitize(b)[0]
+    return len(a) == len(b) and bool(np.array_equal(gripper_signs(a, start), gripper_signs(b, start)))
+
+
 def reversal_mask(signs: np.ndarray, start: float, dwell: int) -> np.ndarray:
     """True for commands in a run shorter than `dwell` whose neighbours on both sides have the other sign.
     The left neighbour of the chunk's first run is the last executed command. When the right neighbour is the

@@ -27,7 +27,7 @@ from harness.guard.rcrm.calibration import Fitted, collect, episodes_of, fit, re
 from harness.guard.rcrm.centering import ContextCenter, context_key
 from harness.guard.rcrm.channels import RewardCenter
 from harness.guard.rcrm.audit import Candidate, Eval, brief, change_log, changed_rows, num, vec, vec_rows
-from harness.guard.rcrm.features import RULES, History, Workspace, compute, phase_of
+from harness.guard.rcrm.features import RULES, History, Workspace, compute, phase_of, same_gripper
 from harness.guard.rcrm.mlp import load_model
 from harness.guard.rcrm.params import RcrmParams, switches
 from harness.guard.rcrm.repair import Budget, admissible, plan_fallback, project, vote
@@ -38,6 +38,7 @@ from harness.rng import keyed_generator
 TRACE_LIMIT = 64
 STEP_LIMIT = 400
 EPS = 1e-12
+REVERSAL = RULES.index("reversal")
 
 
 class RcrmGuard(Guard):
@@ -311,24 +312,49 @@ class RcrmGuard(Guard):
             self._trace(step, ev, "pass")
             return chunk
         self.flagged += 1
+        cands: list[Candidate] = []
+        samples = [np.asarray(chunk, dtype=np.float64)]
+        queries = 0
+        refused = False
+        search_log = None
+        if self._gripper_rule_alone(ev):
+            # The gripper rules alone are not enough evidence: a real switch that the channel postponed (a delay)
+            # arrives late in a chunk and looks like a flip to the late-switch rule. Re-draw first; when every
+            # re-draw commands the gripper as the received chunk does, the command is the backbone's own and the
+            # chunk runs as received (measured: action-delay lost 2 of 2 pairs to projections of real switches).
+            n = min(p.votes, self.budget.available(step))
+            if n > 0:
+                samples += [np.asarray(requery(), dtype=np.float64) for _ in range(n)]
+                self.budget.spend(step, n)
+                queries = n
+            else:
+                refused = True
+                self.budget.refused += 1
+            if all(same_gripper(chunk, s, self.hist.grip) for s in samples[1:]):
+                why = ("kept: only a gripper rule objects, the heuristics find the chunk ordinary (p "
+                       f"{ev.p:.3g} > false_alarm) and " + (f"all {n} re-draws command the gripper the same way"
+                                                            if n > 0 else "no re-draw was possible (budget)"))
+                return self._keep(step, ev, chunk, [], queries, why)
         # Cheapest first: the rule projection (free, exact for what the rules see), then re-query votes (cost
         # queries, recover what the channel corrupted), and the plan fallback only when no re-query was possible
         # (free but approximate: a chunk smoothed towards its own median looks more consistent than the backbone's
         # real plan, so it must not outbid a vote).
-        cands: list[Candidate] = []
         if sw.project and ev.rule_hits.any():
             pj = project(ev.feats, self.hist, self.workspace, self.gripper_min, self.fitted.dwell, obs.proprio[:3])
             cands.append(self._candidate("project", pj, obs.proprio, key, 0))
+        if queries:  # the re-draws that disagreed with the chunk: candidates, and the vote's first round
+            if p.repair == "vote" and sw.vote:
+                self._vote_round(samples, queries, cands, obs.proprio, key, queries)
+            else:
+                cands += [self._candidate(f"sample{j}", samples[j], obs.proprio, key, queries)
+                          for j in range(1, len(samples))]
         best = min(cands, key=Candidate.order) if cands else None
-        queries = 0
-        refused = False
-        search_log = None
         if p.repair != "vote" and self._want_more(ev, best):
-            queries, found, search_log = self._search(chunk, obs.proprio, key, step, requery)
+            spent, found, search_log = self._search(chunk, obs.proprio, key, step, requery)
+            queries += spent
             cands += found
             best = min(cands, key=Candidate.order) if cands else None
         elif sw.vote and self._want_more(ev, best):
-            samples = [np.asarray(chunk, dtype=np.float64)]
             while self._want_more(ev, best):
                 n = min(p.votes, self.budget.available(step))
                 if n <= 0:
@@ -339,15 +365,7 @@ class RcrmGuard(Guard):
                     samples.append(np.asarray(requery(), dtype=np.float64))
                 self.budget.spend(step, n)
                 queries += n
-                for j in range(len(samples) - n, len(samples)):
-                    cands.append(self._candidate(f"sample{j}", samples[j], obs.proprio, key, queries))
-                voted = self._candidate(f"vote{len(samples)}", vote(samples), obs.proprio, key, queries)
-                cands.append(voted)
-                vev = voted.ev
-                if sw.project and vev.rule_hits.any():
-                    pj = project(vev.feats, self.hist, self.workspace, self.gripper_min, self.fitted.dwell,
-                                 obs.proprio[:3])
-                    cands.append(self._candidate(f"vote{len(samples)}+project", pj, obs.proprio, key, queries))
+                self._vote_round(samples, n, cands, obs.proprio, key, queries)
                 best = min(cands, key=Candidate.order)
         if sw.plan and p.repair == "vote" and self._want_more(ev, best) and queries == 0:
             base = best.ev if best is not None else ev
@@ -370,20 +388,34 @@ class RcrmGuard(Guard):
             why = (f"risk {ev.risk:.3f} -> {chosen.ev.risk:.3f} with {chosen.name} "
                    f"(reduction >= {p.risk_threshold}, {queries} extra queries)")
         else:
-            self.kept_flagged += 1
             if best is None:
                 why = "kept: no repair candidate"
             else:
                 why = (f"kept: best candidate {best.name} lowers risk by {ev.risk - best.ev.risk:.3f} "
                        f"< {p.risk_threshold}" + ("; re-query budget exhausted" if refused else ""))
-        self._trace(step, ev, "repair" if accepted else "kept")
+            return self._keep(step, ev, chunk, cands, queries, why, search_log)
+        self._record(step, ev, chunk, out, changed, chosen, cands, queries, why, search_log)
+        return out
+
+    def _keep(self, step: int, ev: Eval, chunk: np.ndarray, cands: list[Candidate], queries: int, why: str,
+              search_log: dict[str, Any] | None = None) -> np.ndarray:
+        """A flagged chunk left as received, and its decision record."""
+        self.kept_flagged += 1
+        self._record(step, ev, chunk, chunk, [], None, cands, queries, why, search_log)
+        return chunk
+
+    def _record(self, step: int, ev: Eval, chunk: np.ndarray, out: np.ndarray, changed: list[int],
+                chosen: Candidate | None, cands: list[Candidate], queries: int, why: str,
+                search_log: dict[str, Any] | None) -> None:
+        """The decision record of a flagged chunk: repaired (`chosen`) or kept (None)."""
+        self._trace(step, ev, "kept" if chosen is None else "repair")
         self._log({
             "step": step,
             "kind": "chunk",
             "received": ev.summary(),
             "candidates": [{"name": c.name, "queries": c.queries, **brief(c.ev)} for c in cands],
             "chosen": chosen.name if chosen is not None else "received",
-            "accepted": accepted,
+            "accepted": chosen is not None,
             "rho_before": num(ev.risk, 6),
             "rho_after": num(chosen.ev.risk, 6) if chosen is not None else None,
             "risk_source": self.risk_source,
@@ -392,7 +424,25 @@ class RcrmGuard(Guard):
             "extra_queries": queries,
             **({"search": search_log} if search_log else {}),
         })
-        return out
+
+    def _gripper_rule_alone(self, ev: Eval) -> bool:
+        """Flagged only because a gripper-reversal rule fails, on a chunk the calibrated heuristics call ordinary
+        (its clean p-value, rule penalty included, above `false_alarm`)."""
+        hits = ev.rule_hits.any(axis=0)
+        return bool(self.sw.heuristic and self.fitted.calibrated and ev.p > self.params.false_alarm
+                    and hits[REVERSAL] and not np.delete(hits, REVERSAL).any())
+
+    def _vote_round(self, samples: list[np.ndarray], n: int, cands: list[Candidate], proprio: np.ndarray, key: str,
+                    queries: int) -> None:
+        """Candidates from the last `n` samples, their vote with the received chunk, and the vote projected."""
+        for j in range(len(samples) - n, len(samples)):
+            cands.append(self._candidate(f"sample{j}", samples[j], proprio, key, queries))
+        voted = self._candidate(f"vote{len(samples)}", vote(samples), proprio, key, queries)
+        cands.append(voted)
+        vev = voted.ev
+        if self.sw.project and vev.rule_hits.any():
+            pj = project(vev.feats, self.hist, self.workspace, self.gripper_min, self.fitted.dwell, proprio[:3])
+            cands.append(self._candidate(f"vote{len(samples)}+project", pj, proprio, key, queries))
 
     def _search(self, chunk: np.ndarray, proprio: np.ndarray, key: str, step: int,
                 requery: Requery) -> tuple[int, list[Candidate], dict[str, Any]]:
