@@ -51,6 +51,29 @@ def lost_pair_lines(key: str, guarded: dict[str, Any]) -> list[str]:
     return lines
 
 
+def gripper_evidence(records: list[dict[str, Any]], false_alarm: float = 0.02) -> str:
+    """How often a guarded episode's logged decisions took the gripper-evidence path: flagged only by the reversal
+    rule on a chunk whose clean p-value is above `false_alarm`, so the guard re-drew before acting; kept (every
+    re-draw agreed with the chunk, or none was possible) or repaired (a re-draw disagreed)."""
+    kept = repaired = episodes = 0
+    for r in records:
+        if r.get("type") != "episode" or r.get("arm") != "guarded":
+            continue
+        hit = False
+        for d in (r.get("guard_report") or {}).get("decisions", []):
+            recv = d.get("received") or {}
+            if d.get("kind") != "chunk" or set(recv.get("rules") or {}) != {"reversal"} or recv.get("p", 0) <= false_alarm:
+                continue
+            hit = True
+            if d.get("why", "").startswith("kept: only a gripper rule"):
+                kept += 1
+            else:
+                repaired += 1
+        episodes += hit
+    return (f"gripper-evidence path (logged decisions): {kept} kept as received, {repaired} repaired after a "
+            f"disagreeing re-draw, in {episodes} guarded episodes")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("campaign", type=Path)
@@ -65,7 +88,7 @@ def main() -> None:
         rows.append(paired_row(f"{run.name} (init {inits_of(run)})", summary, records))
         lost = [(k, arms["guarded"]) for k, arms in sorted(pairs(records).items())
                 if set(arms) == {"guarded", "unguarded"} and arms["unguarded"]["success"] and not arms["guarded"]["success"]]
-        analyses.append(f"\n#### {run.name}: {len(lost)} lost pair(s)\n")
+        analyses.append(f"\n#### {run.name}: {len(lost)} lost pair(s); {gripper_evidence(records)}\n")
         for key, g in lost:
             analyses += lost_pair_lines(key, g)
     print(HEADER)

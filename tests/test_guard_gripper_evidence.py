@@ -122,3 +122,20 @@ def test_without_a_re_draw_the_rule_alone_changes_nothing(scene, loaded):
     out = _review_at_switch(guard, ep, c, delayed, lambda: pytest.fail("no budget: no re-draw"))
     np.testing.assert_array_equal(out, delayed)
     assert "no re-draw was possible" in guard.report()["decisions"][-1]["why"]
+
+
+def test_a_chunk_that_holds_one_gripper_command_never_reaches_the_gripper_rules():
+    # The scripted expert commands one gripper value for a whole chunk (plugins/scripted/control.py), so under a
+    # stress that leaves the gripper alone (noise, bias, scale, clean) no chunk fails a gripper rule and the
+    # re-draw check above never runs: on those families the guard decides exactly as before it.
+    from harness.guard.rcrm.features import History, Workspace, compute
+
+    rng = np.random.default_rng(0)
+    ws = Workspace(np.full(3, -5.0), np.full(3, 5.0))
+    for trial in range(40):
+        hist = History()
+        for t in range(int(rng.integers(0, 20))):
+            hist.push(np.r_[rng.uniform(-1, 1, 6), rng.choice([-1.0, 1.0])])
+        chunk = np.c_[rng.uniform(-1, 1, (8, 6)), np.full(8, rng.choice([-1.0, 1.0]))]
+        f = compute(chunk, hist, np.r_[0.0, 0.0, 1.0, 0, 0, 0, 0.04, -0.04], ws, 0.5, 8, strict_switch=True)
+        assert not f.rule[:, 4].any(), (trial, hist.grip, chunk[0, 6])
