@@ -86,7 +86,7 @@ class Scripted(Backbone):
         else:
             skill = self._skills.get(goal)
             if skill is None:
-                skill = self._skills[goal] = skill_for(goal, scene)
+                skill = self._skills[goal] = skill_for(goal, scene, goals)
             target, self.last_status = skill.target(scene)
         return chunk(
             scene.eef_pos(), scene.eef_vel(), scene.eef_mat(), scene.eef_angvel(), target, self.params.chunk_size

@@ -3,7 +3,10 @@
 Two grasps cover LIBERO's pick-and-place objects:
 - *body*: the object fits between the open fingers (~7.4 cm usable) along some horizontal direction: grasp its
   middle from above, fingers across a narrow horizontal width;
-- *rim*: it does not (bowls, 10.7 cm): pinch its wall, one finger inside and one outside.
+- *rim*: it does not (bowls, 10.7 cm): pinch its wall, one finger inside and one outside;
+- *knob*: it does not, but a small part stands up from the middle of its top (a moka pot's lid knob): pinch that
+  from above, the open fingers straddling it over the lid. A solid pot has no rim to pinch (a pinch next to its
+  handle bar misses), and it hangs level from a knob on its axis.
 
 Among the candidate directions, the one whose hand (fingers, palm, wrist, swept down from the pre-grasp height)
 keeps the most room to the other objects and fixtures wins; less wrist rotation breaks near-ties. Yaws are chosen
@@ -30,6 +33,12 @@ WALL = 0.006  # bowl wall: the grip site aims this far inside the outer radius
 MIN_ABOVE_SUPPORT = 0.011  # the fingertips reach 1 cm below the grip site
 ENOUGH_ROOM = 0.02  # more clearance than this buys nothing; then less rotation wins
 PREGRASP = 0.06
+KNOB_RISE = 0.012  # a lid knob stands at least this far above every other part of its object
+KNOB_SIZE = 0.03  # and is at most this wide, so the open fingers straddle it with room to spare
+KNOB_OFF_AXIS = 0.02  # and stands this close to the middle of the object's footprint, so it hangs level from it
+# Grip site below the knob's top, the deepest that fits first. A moka pot's knob stands 1.9 cm above its lid, and the
+# fingertips reach 1 cm below the grip site: the pinch goes 6-7 mm deep, and the pads hold the rest of the knob.
+KNOB_DEPTHS = np.arange(GRASP_DEPTH, 0.0045, -0.001)
 COMFORT_REACH = 0.70  # horizontal grip-site distance from the robot base the arm reaches with the hand down
 ANGLES = np.deg2rad(np.arange(0.0, 180.0, 7.5))
 
@@ -38,7 +47,7 @@ ANGLES = np.deg2rad(np.arange(0.0, 180.0, 7.5))
 class Grasp:
     pos: np.ndarray  # grip-site position at grasp
     yaw: float
-    kind: str  # "body" | "rim"
+    kind: str  # "body" | "rim" | "knob"
     finger_axis: float  # angle of the finger axis in the xy plane
     room: float  # clearance of the hand at this grasp (metres; negative = it touches something)
     width: float = OPEN_WIDTH  # finger opening to approach with
@@ -80,10 +89,22 @@ def plan_grasp(
     widths, centres = horizontal_widths(pts)
     if widths.min() <= FINGER_GAP:
         return _body_grasp(pts, top, bottom, floor, widths, centres, others, prefer)
+    knob = _knob_grasp(scene, name, others, prefer)
+    if knob is not None:
+        return knob
     reach = None
     if place_xy is not None:
         reach = (np.asarray(place_xy, dtype=np.float64), scene.robot_base()[:2])
     return _rim_grasp(pts, top, floor, others, prefer, reach)
+
+
+def _middle_across(pts: np.ndarray, j: int, centres: np.ndarray) -> tuple[float, np.ndarray]:
+    """Finger axis `ANGLES[j]` and the xy middle of the points' extent along it and across it."""
+    ang = float(ANGLES[j])
+    u = np.array([math.cos(ang), math.sin(ang)])
+    perp = np.array([-u[1], u[0]])
+    along = pts[:, :2] @ perp
+    return ang, u * centres[j] + perp * 0.5 * (along.min() + along.max())
 
 
 def _body_grasp(
@@ -99,11 +120,7 @@ def _body_grasp(
     z = max(bottom + 0.5 * min(top - bottom, 0.02), top - GRASP_DEPTH, floor + MIN_ABOVE_SUPPORT)
     best: tuple[float, Grasp] | None = None
     for j in np.flatnonzero(widths <= FINGER_GAP):
-        ang = float(ANGLES[j])
-        u = np.array([math.cos(ang), math.sin(ang)])
-        perp = np.array([-u[1], u[0]])
-        along = pts[:, :2] @ perp
-        xy = u * centres[j] + perp * 0.5 * (along.min() + along.max())
+        ang, xy = _middle_across(pts, int(j), centres)
         pos = np.array([xy[0], xy[1], z])
         yaw = yaw_for_finger_axis(ang, 0.0)
         room = clearance(pos, yaw, others, sweep_up=PREGRASP)
@@ -113,6 +130,57 @@ def _body_grasp(
             best = (score, Grasp(pos, yaw, "body", ang, room))
     assert best is not None
     return best[1]
+
+
+def _lid_knob(scene: Scene, name: str) -> tuple[np.ndarray, OBBs] | None:
+    """The points of object `name`'s lid knob and the boxes of the rest of it, or None when it has no knob: a
+    collision geom that stands `KNOB_RISE` above all the others, is at most `KNOB_SIZE` across and sits near the
+    middle of the footprint."""
+    parts = scene.part_points(name)
+    if len(parts) < 2:
+        return None
+    tops = np.array([float(p[:, 2].max()) for p in parts])
+    k = int(np.argmax(tops))
+    knob = parts[k]
+    lo, hi = knob[:, :2].min(axis=0), knob[:, :2].max(axis=0)
+    every = np.concatenate(parts)
+    middle = 0.5 * (every[:, :2].min(axis=0) + every[:, :2].max(axis=0))
+    if (
+        tops[k] - float(np.delete(tops, k).max()) < KNOB_RISE
+        or float(np.max(hi - lo)) > KNOB_SIZE
+        or float(np.linalg.norm(0.5 * (lo + hi) - middle)) > KNOB_OFF_AXIS
+    ):
+        return None
+    boxes = scene._geom_obbs(name)  # one box per collision geom, in the order of `part_points`
+    return knob, boxes.select(np.arange(len(boxes)) != k)
+
+
+def _knob_grasp(scene: Scene, name: str, others: OBBs, prefer: Grasp | None) -> Grasp | None:
+    """Pinch the lid knob across its narrowest width, as deep as the hand fits without touching the rest of the
+    object (its lid, its handle) or its neighbours; None when the object has no knob or no direction fits."""
+    found = _lid_knob(scene, name)
+    if found is None:
+        return None
+    knob, rest = found
+    obstacles = OBBs.concat([others, rest])
+    top = float(knob[:, 2].max())
+    widths, centres = horizontal_widths(knob)
+    best: tuple[float, Grasp] | None = None
+    for j in range(len(ANGLES)):
+        ang, xy = _middle_across(knob, j, centres)
+        yaw = yaw_for_finger_axis(ang, 0.0)
+        for depth in KNOB_DEPTHS:
+            pos = np.array([xy[0], xy[1], top - depth])
+            room = clearance(pos, yaw, obstacles, sweep_up=PREGRASP)
+            if room > 0.002:
+                break
+        if room <= 0.002:
+            continue
+        # A deeper pinch holds better: a centimetre of knob is worth more than the room left above the lid.
+        score = _score(room, yaw, ang, prefer, "knob") - 0.5 * float(widths[j]) + 0.5 * (top - float(pos[2]))
+        if best is None or score > best[0]:
+            best = (score, Grasp(pos, yaw, "knob", ang, room))
+    return None if best is None else best[1]
 
 
 def _rim_grasp(

@@ -18,6 +18,7 @@ from plugins.scripted.control import GRIPPER_CLOSE, GRIPPER_OPEN, Target, wrap, 
 from plugins.scripted.goals import Subgoal
 from plugins.scripted.grasp import Grasp, extraction_shift, plan_grasp, transit_height
 from plugins.scripted.scene import Scene
+from plugins.scripted.spot import free_spot
 from plugins.scripted.status import Status
 
 PREGRASP = 0.06  # height of the pre-grasp pose above the grasp
@@ -32,6 +33,7 @@ HELD_ACCEL = 0.003  # m/step^2 while carrying: a jerk can shake a rim-pinched bo
 @dataclass
 class PickPlace:
     goal: Subgoal
+    sharing: tuple[str, ...] = ()  # other objects the goal puts on the same region
     phase: str = "approach"
     chunks_in_phase: int = 0
     attempts: int = 0
@@ -40,6 +42,7 @@ class PickPlace:
     bias: np.ndarray = field(default_factory=lambda: np.zeros(2))
     grasp: Grasp | None = None
     hold_offset: np.ndarray | None = None
+    spot: np.ndarray | None = None  # where in a shared region the object goes, chosen once
     history: list[str] = field(default_factory=list)
 
     # -- helpers ---------------------------------------------------------------------------------------------------
@@ -70,6 +73,10 @@ class PickPlace:
         if self.goal.predicate == "in" and parent is not None:
             return xy, float(scene.box(parent).hi[2])  # drop in over the container's rim
         half_z = 0.0 if region.half is None else float(region.half[2])
+        if self.goal.predicate == "on":
+            if self.spot is None:
+                self.spot = free_spot(scene, self.goal.obj, name, self.sharing)
+            xy = self.spot
         return xy, float(region.pos[2] + half_z)
 
     def _held(self, scene: Scene) -> bool:

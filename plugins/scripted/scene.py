@@ -166,11 +166,13 @@ class Scene:
         self._local_points[name] = pts
         return pts
 
+    def part_points(self, name: str) -> list[np.ndarray]:
+        """World-frame points bounding each of the object's collision geoms, one array per geom."""
+        return [local @ self.data.geom_xmat[g].reshape(3, 3).T + self.data.geom_xpos[g] for g, local in self._geom_points(name)]
+
     def points(self, name: str) -> np.ndarray:
         """World-frame points bounding the object's collision geoms (N x 3)."""
-        out = []
-        for g, local in self._geom_points(name):
-            out.append(local @ self.data.geom_xmat[g].reshape(3, 3).T + self.data.geom_xpos[g])
+        out = self.part_points(name)
         if not out:
             p = self.body_pos(name)
             return p[None, :]

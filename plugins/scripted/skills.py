@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Protocol
 
 from plugins.scripted.control import Target
@@ -19,16 +20,17 @@ class Skill(Protocol):
     def target(self, scene: Scene) -> tuple[Target, Status]: ...
 
 
-def skill_for(goal: Subgoal, scene: Scene) -> Skill:
-    """A fresh skill for `goal`. Open/close pick the skill by the joint behind the argument (a slide is a drawer,
-    a hinge a door); turnon/turnoff are knobs."""
+def skill_for(goal: Subgoal, scene: Scene, goals: Sequence[Subgoal] = ()) -> Skill:
+    """A fresh skill for `goal`, one of the task's `goals`. Open/close pick the skill by the joint behind the argument
+    (a slide is a drawer, a hinge a door); turnon/turnoff are knobs."""
     if goal.is_place:
         if goal.predicate == "in" and goal.target is not None and _behind_a_door(scene, goal.target):
             raise NotImplementedError(
                 f"scripted: predicate 'in' not supported into {goal.target!r} (behind a hinged door: the hand points "
                 "down and cannot lower an object into it)"
             )
-        return PickPlace(goal)
+        sharing = tuple(g.obj for g in goals if g.predicate == goal.predicate and g.target == goal.target and g != goal)
+        return PickPlace(goal, sharing=sharing)
     if goal.predicate in ("turnon", "turnoff"):
         return Knob(goal)
     if art.joint(scene, goal.obj).kind == art.HINGE:
