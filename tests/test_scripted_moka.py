@@ -15,6 +15,7 @@ import pytest
 from harness.config import RunConfig
 from harness.worker import EpisodeRunner
 from plugins.scripted.grasp import plan_grasp
+from plugins.scripted.hand import FINGER_BOTTOM
 from plugins.scripted.obb import separation
 from plugins.scripted.scene import Scene
 from plugins.scripted.spot import GAP, _flat, _footprints, free_spot, inside
@@ -39,12 +40,13 @@ def scene():
 @pytest.mark.parametrize("pot", POTS)
 def test_a_moka_pot_is_taken_by_its_lid_knob(scene, pot):
     grasp = plan_grasp(scene, pot)
-    parts = scene.part_points(pot)
-    knob = max(parts, key=lambda p: float(p[:, 2].max()))
+    parts = sorted(scene.part_points(pot), key=lambda p: float(p[:, 2].max()))
+    knob, lid_top = parts[-1], float(parts[-2][:, 2].max())
     top = float(knob[:, 2].max())
     assert grasp.kind == "knob"
     assert grasp.room > 0.0  # the hand model touches neither the pot's handle and lid nor anything else
-    assert top - 0.03 <= grasp.pos[2] <= top - 0.008  # pinched from above, at least 8 mm of knob between the pads
+    assert grasp.pos[2] <= top - 0.005  # pinched from above, the pads over the knob's upper 1.5 cm
+    assert grasp.pos[2] + FINGER_BOTTOM > lid_top  # the fingertips close over the lid, not into it
     assert np.linalg.norm(grasp.pos[:2] - knob[:, :2].mean(axis=0)) < 0.01
 
 

@@ -40,9 +40,9 @@ def _spots(region: Region) -> np.ndarray:
     `mat.T @ d` in the world, so that LIBERO's `mat @ offset` gives back `d`."""
     if region.half is None or np.any(region.half[:2] <= EDGE):
         return region.pos[None, :2].copy()
-    hx, hy = region.half[:2] - EDGE
-    xs = np.arange(-np.floor(hx / STEP), np.floor(hx / STEP) + 1) * STEP
-    ys = np.arange(-np.floor(hy / STEP), np.floor(hy / STEP) + 1) * STEP
+    nx, ny = np.floor((region.half[:2] - EDGE) / STEP + 1e-6)  # 0.055 / 0.005 is 10.999... in floating point
+    xs = np.arange(-nx, nx + 1) * STEP
+    ys = np.arange(-ny, ny + 1) * STEP
     d = np.array([[x, y, 0.0] for x in xs for y in ys])
     d = d[np.lexsort((d[:, 1], d[:, 0], np.linalg.norm(d, axis=1)))]
     return (region.pos + d @ region.mat)[:, :2]
