@@ -16,7 +16,7 @@ from harness.guard.rcrm import RcrmGuard
 from harness.guard.rcrm.repair import admissible, is_admissible, plan_fallback, project, vote
 from harness.guard.rcrm.features import History, Workspace, compute
 from harness.guard.rcrm.params import VARIANTS
-from tests.test_guard_rcrm import START, FakeArm, calibrated, calibration_file, ctx, make_guard  # noqa: F401
+from tests.guard_helpers import START, FakeArm, calibrated, calibration_file, ctx, make_guard  # noqa: F401
 
 REPAIRING = [v for v in VARIANTS if v != "record"]
 GRIPPER_MIN = 0.5

@@ -11,7 +11,7 @@ import pytest
 
 from tests.conftest import run_cli
 
-PLUGIN = ("--plugin", "tests.test_guard_plugins")
+PLUGIN = ("--plugin", "tests.guard_plugins")
 SHORT = ("--suite", "spatial", "--tasks", "0", "--backbone", "guardtest-reach", "--workers", "1", "--no-progress")
 
 

@@ -12,7 +12,7 @@ from harness.guard.rcrm.params import RcrmParams
 from harness.params import parse_params
 from harness.rng import keyed_generator
 from tests.conftest import run_cli
-from tests.test_guard_rcrm import _training_set, burst, calibration_file, drive, make_guard, smooth  # noqa: F401
+from tests.guard_helpers import _training_set, burst, calibration_file, drive, make_guard, smooth  # noqa: F401
 
 
 def _predictor(tmp_path) -> str:

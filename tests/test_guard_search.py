@@ -11,7 +11,7 @@ import pytest
 from harness.guard.rcrm.repair import admissible, is_admissible
 from harness.guard.rcrm.search import STRATEGIES, Search, SearchBudget, run_search
 from harness.rng import keyed_generator
-from tests.test_guard_rcrm import burst, calibration_file, drive, make_guard, smooth  # noqa: F401
+from tests.guard_helpers import burst, calibration_file, drive, make_guard, smooth  # noqa: F401
 
 SEARCHES = STRATEGIES[1:]
 TARGET = np.tile(np.array([0.3, -0.2, 0.1, 0.0, 0.0, 0.0]), (8, 1))

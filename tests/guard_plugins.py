@@ -1,4 +1,4 @@
-"""Test doubles for the guard tests, loadable as a plugin (`--plugin tests.test_guard_plugins`).
+"""Test doubles for the guard tests, loadable as a plugin (`--plugin tests.guard_plugins`).
 
 - `guardtest-reach`: a deterministic backbone (chunks of 8 identical actions computed from the proprio at the
   query): reach down, close the gripper, lift, open. A function of the observation, so a re-query returns the same
