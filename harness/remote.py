@@ -213,10 +213,8 @@ class RemoteBackbone(Backbone):
         if self._ws is None:
             raise ServerConnectionLost(f"no connection to {self.uri} (lost earlier in this episode)")
         frame = pack(self.request(obs))
-        started = time.perf_counter()
         try:
-            self._ws.send(frame)
-            reply = self._ws.recv()
+            reply, took_ms = self._round_trip(frame)
         except (ConnectionClosed, OSError) as exc:
             self._drop()
             if self._report["round_trip_ms"]:  # the server held this episode's state (action queues): it is gone
@@ -228,15 +226,13 @@ class RemoteBackbone(Backbone):
             self._ws, self.metadata = connect(self.params)
             self.reconnects += 1
             self._report["reconnected_before_first_query"] = f"{type(exc).__name__}: {exc}"[:200]
-            started = time.perf_counter()
             try:
-                self._ws.send(frame)
-                reply = self._ws.recv()
+                reply, took_ms = self._round_trip(frame)
             except (ConnectionClosed, OSError) as again:
                 self._drop()
                 raise ServerConnectionLost(f"connection to {self.uri} lost during the query at step {obs.step}, "
                                            f"also after reconnecting: {type(again).__name__}: {again}") from None
-        self._report["round_trip_ms"].append(round((time.perf_counter() - started) * 1000, 3))
+        self._report["round_trip_ms"].append(took_ms)
         if isinstance(reply, str):
             self._drop()
             last = [line for line in reply.strip().splitlines() if line.strip()][-1:] or ["(empty)"]
@@ -255,6 +251,13 @@ class RemoteBackbone(Backbone):
             raise ValueError(f"replan_steps={self.params.chunk_size}, but the server returned actions of shape "
                              f"{tuple(actions.shape)}")
         return actions[: self.params.chunk_size]
+
+    def _round_trip(self, frame: bytes) -> tuple[Any, float]:
+        """One query on the open connection: the reply and its round trip in milliseconds."""
+        started = time.perf_counter()
+        self._ws.send(frame)
+        reply = self._ws.recv()
+        return reply, round((time.perf_counter() - started) * 1000, 3)
 
     def _drop(self) -> None:
         try:

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from guard_tables import HEADER, inits_of, load, paired_row  # noqa: E402
+from guard_tables import HEADER, condition_row, inits_of, load  # noqa: E402
 
 
 def pairs(records: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, Any]]]:
@@ -85,12 +85,17 @@ def main() -> None:
         if loaded is None:
             continue
         summary, records = loaded
-        rows.append(paired_row(f"{run.name} (init {inits_of(run)})", summary, records))
-        lost = [(k, arms["guarded"]) for k, arms in sorted(pairs(records).items())
-                if set(arms) == {"guarded", "unguarded"} and arms["unguarded"]["success"] and not arms["guarded"]["success"]]
-        analyses.append(f"\n#### {run.name}: {len(lost)} lost pair(s); {gripper_evidence(records)}\n")
-        for key, g in lost:
-            analyses += lost_pair_lines(key, g)
+        # one row and one analysis per stress condition: a run with --severity 1,5 or several --stress holds many
+        for stress_id, c in summary["conditions"].items():
+            recs = [r for r in records if r.get("type", "episode") == "episode" and r.get("stress_id") == stress_id]
+            label = run.name if len(summary["conditions"]) == 1 else f"{run.name} {stress_id}"
+            rows.append(condition_row(f"{label} (init {inits_of(run)})", c, recs))
+            lost = [(k, arms["guarded"]) for k, arms in sorted(pairs(recs).items())
+                    if set(arms) == {"guarded", "unguarded"} and arms["unguarded"]["success"]
+                    and not arms["guarded"]["success"]]
+            analyses.append(f"\n#### {label}: {len(lost)} lost pair(s); {gripper_evidence(recs)}\n")
+            for key, g in lost:
+                analyses += lost_pair_lines(key, g)
     print(HEADER)
     print("\n".join(rows))
     if not args.rows_only:

@@ -11,7 +11,8 @@ absolute path inside the installed packages, so a package upgrade changes the ke
 ~280 MB (its textures, decoded), so the folder is bounded: after each write the least recently used files go until
 it holds at most `RCRM_HARNESS_MODEL_CACHE_GB` (default 3, one suite's scenes). `RCRM_HARNESS_MODEL_CACHE` names
 the folder (default `~/.cache/rcrm-harness/models`) or `off`. A file that cannot be read or written is ignored: the
-XML is compiled as without the cache.
+XML is compiled as without the cache. A partial write left by a writer that was killed (`<key>.<pid>.partial`, its
+process gone) is removed at the next write.
 """
 
 from __future__ import annotations
@@ -86,6 +87,9 @@ def _evict(folder: Path, keep: Path) -> None:
             files.append((path.stat().st_mtime, path.stat().st_size, path))
         except OSError:
             continue  # removed meanwhile by another worker
+    for partial in folder.glob("*.partial"):
+        if not _writer_alive(partial):
+            partial.unlink(missing_ok=True)  # a writer killed mid-write: ~280 MB nothing will ever read
     total = sum(size for _, size, _ in files)
     for _, size, path in sorted(files):  # oldest use first
         if total <= limit:
@@ -93,6 +97,21 @@ def _evict(folder: Path, keep: Path) -> None:
         if path != keep:
             path.unlink(missing_ok=True)
             total -= size
+
+
+def _writer_alive(partial: Path) -> bool:
+    """Whether the process named in `<key>.<pid>.partial` still runs (it may be writing the file right now)."""
+    try:
+        pid = int(partial.suffixes[-2].lstrip("."))
+    except (IndexError, ValueError):
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # someone else's live process
+    return True
 
 
 def install() -> None:
