@@ -91,6 +91,15 @@ class EpisodeContext:
     seed: int
     arm: str
     max_steps: int
+    # The init part of the pair key for a fresh placement ("f3@100"); empty for an official init state.
+    init_token: str = ""
+
+    @property
+    def scene(self) -> int | str:
+        """What per-episode random draws are keyed on: the index of an official init state, or the fresh placement's
+        token. Keyed on the bare index, fresh placement 0 would share official init state 0's stress realisation
+        (and a ReST loop would train on the very corruptions it is evaluated on)."""
+        return self.init_token or self.init_index
 
 
 @dataclass

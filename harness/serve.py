@@ -103,7 +103,8 @@ class _Connection:
         obs = Observation(images=images, proprio=proprio, robot=robot, step=step)
         episode_info = request.get(EPISODE_KEY)
         if isinstance(episode_info, dict):
-            fields = {f.name: episode_info[f.name] for f in dataclasses.fields(EpisodeContext)}
+            # a field the client does not send (an older client: init_token) takes its default
+            fields = {f.name: episode_info[f.name] for f in dataclasses.fields(EpisodeContext) if f.name in episode_info}
             return obs, ("episode", episode_info["serial"]), str(episode_info["instruction"]), EpisodeContext(**fields)
         prompt = str(request.get(PROMPT_KEY, ""))
         return obs, ("prompt", prompt), prompt, EpisodeContext(**UNKNOWN_CONTEXT)

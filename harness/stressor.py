@@ -125,7 +125,7 @@ class Stressor(abc.ABC):
         ctx = self.context
         if ctx is None:
             raise RuntimeError("begin_episode() was not called")
-        return keyed_generator(self.run_seed, ctx.suite, ctx.task_id, ctx.init_index, self.name, *extra)
+        return keyed_generator(self.run_seed, ctx.suite, ctx.task_id, ctx.scene, self.name, *extra)
 
     def note(self, event: str, step: int | None = None) -> None:
         """Count one thing this stressor did (and at which step), for the record."""

@@ -20,7 +20,7 @@ from harness.config import Resolved, RunConfig, StressCondition, resolve
 from harness.env import TaskEnv
 from harness.episode import WAIT_STEPS, EpisodeOutcome, actions_digest, run_episode
 from harness.guard.base import GuardLayer
-from harness.init_source import OFFICIAL, FreshPlacement, init_key, placement
+from harness.init_source import OFFICIAL, FreshPlacement, init_key, init_token, placement
 from harness.plan import EpisodeSpec, pair_key
 from harness.policy import BackboneLayer, Layer
 from harness.reach import UNKNOWN, condition_reach
@@ -116,6 +116,7 @@ class EpisodeRunner:
             seed=cfg.seed,
             arm=spec.arm,
             max_steps=self.max_steps,
+            init_token="" if cfg.init_source == OFFICIAL else init_token(cfg.init_source, spec.init_index, cfg.init_seed),
         )
         condition = self.conditions[spec.stress_id]
         stressors = self._stressors(condition)

@@ -52,7 +52,7 @@ class RandomActions(Backbone):
     def act(self, obs: Observation) -> np.ndarray:
         # Keyed by the step, not by a query count: extra queries in one arm must not shift the other draws.
         ctx = self._context
-        rng = keyed_generator(ctx.seed, ctx.suite, ctx.task_id, ctx.init_index, "random-backbone", obs.step)
+        rng = keyed_generator(ctx.seed, ctx.suite, ctx.task_id, ctx.scene, "random-backbone", obs.step)
         k = self.params.chunk_size
         chunk = rng.uniform(-self.params.scale, self.params.scale, size=(k, 7))
         chunk[:, 6] = np.where(rng.random(k) < 0.5, -1.0, 1.0)

@@ -120,3 +120,22 @@ def test_calibrating_on_fresh_placements_and_the_overlap_warning(tmp_path):
     err, recs = run(tmp_path / "seed5", "fresh:2@5")
     assert "calibration was fitted on" not in err and not any(r.calibration_overlap for r in recs)
     assert recs[0].pair_key.startswith("libero_spatial|t0|f0@5|") and recs[0].init_seed == 5
+
+
+def test_a_fresh_placement_draws_its_own_stress_realisation(tmp_path):
+    """Stress draws are keyed by the scene: fresh placement 0 (of any seed) does not replay official init state 0's
+    corruptions, so a policy or a ReST model trained on fresh placements never sees the evaluation's realisations."""
+
+    def burst_steps(init: str, again: str = "") -> list[int]:
+        out = tmp_path / (init.replace(":", "_").replace("@", "_") + again)
+        p = run_cli("--suite", "spatial", "--tasks", "0", "--init", init, "--max-steps", "48", "--stress", "gripper-flip",
+                    "--severity", "5", "--workers", "0", "--no-progress", "--out", str(out))
+        assert p.returncode == 0, p.stderr[-2000:]
+        (record,) = read_records(out / "records.jsonl")
+        (stress,) = record.stress
+        return sorted(s for steps in stress["event_steps"].values() for s in steps)
+
+    official, fresh, other_seed = burst_steps("0"), burst_steps("fresh:1"), burst_steps("fresh:1@5")
+    assert official and fresh and other_seed  # severity 5 flips the gripper several times in 48 steps
+    assert len({tuple(official), tuple(fresh), tuple(other_seed)}) == 3
+    assert burst_steps("fresh:1", again="-again") == fresh  # and each is reproducible

@@ -194,7 +194,7 @@ class LeRobotPolicy(Backbone):
         self.policy.reset()
         # Diffusion and flow policies draw noise from torch's global generator: seed it per episode so the same run
         # repeats (the record's determinism), keyed like every other random choice in the harness.
-        seed = keyed_generator(context.seed, context.suite, context.task_id, context.init_index, "lerobot")
+        seed = keyed_generator(context.seed, context.suite, context.task_id, context.scene, "lerobot")
         self.torch.manual_seed(int(seed.integers(0, 2**63 - 1)))
 
     def batch(self, obs: Observation) -> dict[str, Any]:

@@ -146,7 +146,7 @@ class RcrmGuard(Guard):
     def _reset_episode(self, context: EpisodeContext | None) -> None:
         p = self.params
         self.task_id = context.task_id if context is not None else 0
-        self.episode_key = (context.suite, context.task_id, context.init_index, context.seed) if context else ()
+        self.episode_key = (context.suite, context.task_id, context.scene, context.seed) if context else ()
         self.evaluations = 0
         self.hist = History()
         self.cc = ContextCenter(self.fitted.priors, p.prior_count, enabled=self.sw.center)
