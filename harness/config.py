@@ -143,12 +143,17 @@ class RunConfig:
     init_seed: int | None = None
     # auto: one served model shared by the workers for a GPU backbone, a copy per worker otherwise (harness.shared_model)
     model_copies: str = "auto"
+    # "guarded": run that arm alone (ReST collection with the recording guard, which changes no action; or a guard
+    # re-measured against an earlier run's unguarded records). None: every arm of the run.
+    only_arm: str | None = None
     # Set by the run for its workers, never by the user: the addresses of the shared model's servers.
     served_at: tuple[str, ...] = ()
 
     @property
     def arms(self) -> tuple[str, ...]:
-        return ("unguarded",) if self.guard is None else ("unguarded", "guarded")
+        if self.guard is None:
+            return ("unguarded",)
+        return (self.only_arm,) if self.only_arm else ("unguarded", "guarded")
 
     def as_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)

@@ -99,7 +99,7 @@ def protocol(config: RunConfig, resolved: Resolved, versions: dict[str, str | No
         "action_bounds": config.action_bounds,
         "official_action_bounds": config.action_bounds == "pass",
         "versions": {k: versions.get(k) for k in PROTOCOL_VERSION_KEYS},
-    }
+    } | ({"only_arm": config.only_arm} if config.only_arm else {})  # absent otherwise: older runs stay resumable
 
 
 def build_manifest(

@@ -34,6 +34,7 @@ def error_lines(proc) -> list[str]:
         (["--suite", "spatial", "--backbone-opt", "noequals"], "--backbone-opt 'noequals': expected key=value"),
         (["--suite", "spatial", "--stress", "nosuch"], "unknown stressor 'nosuch'"),
         (["--suite", "spatial", "--workers", "-1"], "--workers -1: must be >= 0"),
+        (["--suite", "spatial", "--only-arm", "guarded"], "--only-arm guarded needs a guard: add --guard on"),
     ],
 )
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, args, expected):

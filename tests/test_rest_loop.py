@@ -19,10 +19,9 @@ def test_a_short_real_loop_collects_labels_fits_and_reconnects(tmp_path):
     for r in summary:
         records = final_records(read_records(out / f"round-{r['round']}.run" / "records.jsonl"))
         guarded = [x for x in records if x.arm == "guarded"]
-        # one transition per executed action of every guarded episode; the recording guard changed nothing
+        # collection runs the recording guard's arm alone; one transition per executed action of every episode
+        assert len(guarded) == len(records) == 3
         assert r["transitions"] == sum(x.steps for x in guarded) == 3 * 48
-        by_key = {x.pair_key: x.actions_digest for x in records if x.arm == "unguarded"}
-        assert all(by_key[x.pair_key] == x.actions_digest for x in guarded)
         card = json.loads((out / f"round-{r['round']}" / "model_card.json").read_text())
         assert card["rounds"] == list(range(1, r["round"] + 1)) and card["filter"]["drop_errors"] is True
         assert {"brier", "ece", "auc", "value_ranking_accuracy"} <= set(card["metrics"])
@@ -33,6 +32,13 @@ def test_a_short_real_loop_collects_labels_fits_and_reconnects(tmp_path):
     manifest = json.loads((out / "round-2.run" / "manifest.json").read_text())
     assert str(out / "round-1" / "neural.npz") in json.dumps(manifest)
     assert "round 2:" in proc.stderr and "failure predictor Brier" in proc.stderr
+    # the recording guard changed nothing: round 1's episodes are the unguarded backbone's, action for action
+    plain = run_cli("--suite", "spatial", "--tasks", "0", "--init", "fresh:3@0", "--stress", "gripper-flip",
+                    "--max-steps", "48", "--seed", "0", "--workers", "1", "--no-progress", "--out", str(tmp_path / "plain"))
+    assert plain.returncode == 0, plain.stderr
+    unguarded = {x.pair_key: x.actions_digest for x in read_records(tmp_path / "plain" / "records.jsonl")}
+    round1 = final_records(read_records(out / "round-1.run" / "records.jsonl"))
+    assert len(unguarded) == 3 and {x.pair_key: x.actions_digest for x in round1} == unguarded
 
 
 def test_rest_refuses_bad_input_in_one_line(tmp_path):

@@ -63,7 +63,7 @@ def round_init(init: str, round_: int) -> str:
 def _round_argv(args: argparse.Namespace, run_dir: Path, round_: int, previous: Path | None) -> list[str]:
     argv = ["run", "--suite", args.suite, "--backbone", args.backbone, "--init", round_init(args.init, round_),
             "--stress", args.stress,
-            "--guard", "rcrm", "--guard-opt", "variant=record", "--out", str(run_dir), *forwarded_run_argv(args)]
+            "--guard", "rcrm", "--guard-opt", "variant=record", "--only-arm", "guarded", "--out", str(run_dir), *forwarded_run_argv(args)]
     # every round draws its own stress realisations (and, from fresh:N, its own placements)
     argv[argv.index("--seed") + 1] = str(args.seed + round_ - 1)
     if previous is not None:

@@ -47,6 +47,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model-copies", choices=MODEL_COPIES, default="auto",
                    help="shared: the workers share one served model per GPU; per-worker: each loads its own; "
                    "auto (default): shared for a GPU backbone, per-worker otherwise")
+    p.add_argument("--only-arm", choices=("guarded",), default=None,
+                   help="run the guarded arm alone (no paired statistics): what `rest` collects with, or a guard "
+                   "re-measured against an earlier run's unguarded records (default: both arms)")
     p.add_argument("--episode-timeout", type=float, default=None, metavar="SECONDS",
                    help="wall-clock limit per episode; one that runs longer is a timeout record (default: no limit)")
     p.add_argument("--retries", type=int, default=1, help="retries of an episode whose worker crashed (default 1)")
@@ -126,6 +129,8 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
         raise UsageError(f"--calibration {args.calibration}: " + (
             f"guard {guard} does not use a calibration file; drop --calibration" if guard else
             "there is no guard to calibrate (--guard off); add --guard on, or drop --calibration"))
+    if args.only_arm and guard is None:
+        raise UsageError(f"--only-arm {args.only_arm} needs a guard: add --guard on (or a guard name)")
     backbone_opts = tuple(sorted(split_assignments(args.backbone_opt, flag="--backbone-opt").items()))
     guard_opts = tuple(sorted(split_assignments(args.guard_opt, flag="--guard-opt").items()))
     config = RunConfig(
@@ -155,6 +160,7 @@ def config_from_args(args: argparse.Namespace) -> tuple[RunConfig, object]:
         init_source=init_source,
         init_seed=init_seed,
         model_copies=args.model_copies,
+        only_arm=args.only_arm,
     )
     return plan_workers(config, registry, args.workers), registry
 
