@@ -80,6 +80,7 @@ def connect(params: OpenPIParams) -> tuple[Any, dict[str, Any]]:
     legacy = {"legacy": True} if "legacy" in inspect.signature(ws_connect).parameters else {}
     deadline = time.monotonic() + params.wait_s
     while True:
+        ws = None
         try:
             # A long ping timeout: this process answers pings from a background thread, which gets no GIL while a
             # scene compiles (tens of seconds on a loaded machine); the default 20 s would close a healthy link.
@@ -88,6 +89,11 @@ def connect(params: OpenPIParams) -> tuple[Any, dict[str, Any]]:
             meta = unpack(ws.recv(timeout=max(10.0, params.wait_s)))
             return ws, meta if isinstance(meta, dict) else {"metadata": meta}
         except Exception as exc:  # noqa: BLE001 - refused, reset, bad handshake: retried until the deadline
+            if ws is not None:  # connected, but no metadata came: close it before the next try
+                try:
+                    ws.close()
+                except Exception:  # noqa: BLE001 - it is already broken
+                    pass
             if time.monotonic() >= deadline:
                 raise ServerUnreachable(f"no policy server at {uri} after waiting {params.wait_s:g} s "
                                         f"({type(exc).__name__}: {exc})") from None

@@ -2,7 +2,8 @@
 
 Paired arms must see the same stress realisation at every (step, query) they share, even when one arm (the guarded
 one) asks the backbone for extra chunks. A shared sequential stream would shift under those extra draws, so every
-draw comes from a generator built fresh from its key: (run seed, suite, task, init index, stressor, step, query).
+draw comes from a generator built fresh from its key: (run seed, suite, task, scene, stressor, step, query),
+the scene being an official init index or a fresh placement's token (`EpisodeContext.scene`).
 Philox is a counter-based bit generator; the key goes through `SeedSequence`, so nearby keys give unrelated streams.
 """
 

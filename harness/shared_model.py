@@ -70,15 +70,20 @@ def serving_host(config: RunConfig) -> tuple[str, str]:
         import socket
 
         head = address.split("://", 1)[-1].rsplit(":", 1)[0]
-        if head == "auto":  # `ray start` on this machine: the cluster is reached through this machine's own address
-            head = socket.gethostname()
         try:
+            # `auto` (`ray start` on this machine): the cluster's other nodes reach this machine on its default
+            # route's address. Not gethostbyname(gethostname()): many /etc/hosts map that name to 127.0.1.1.
+            target = "10.255.255.255" if head == "auto" else socket.gethostbyname(head)
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-                probe.connect((socket.gethostbyname(head), 9))
+                probe.connect((target, 9))
                 chosen = probe.getsockname()[0]
         except OSError as exc:
             raise UsageError(f"--model-copies shared on Ray cluster {address}: cannot find this machine's address "
                              f"for the cluster's nodes ({exc}); set RCRM_HARNESS_SERVE_HOST to it") from None
+        if chosen.startswith("127.") and not target.startswith("127."):
+            raise UsageError(f"--model-copies shared on Ray cluster {address}: this machine's route to the cluster "
+                             f"is a loopback address ({chosen}), which other nodes cannot dial; set "
+                             f"RCRM_HARNESS_SERVE_HOST to this machine's address on the cluster's network")
     return chosen, chosen
 
 

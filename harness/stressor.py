@@ -9,8 +9,8 @@ A stressor perturbs exactly one channel and knows nothing of the backbone or the
 | `action`      | `ActionStressor`      | `action(chunk, rng, query) -> chunk`      | every chunk leaving the backbone, before the guard |
 | `sim`         | `SimStressor`         | `apply(sim, rng) -> None`                 | after `set_init_state`, before the wait steps |
 
-The base owns the plumbing: `rng` is a counter-based generator keyed by (run seed, suite, task, init index,
-stressor name, step, query number), so both arms of a pair see the same draw at every (step, query) they share;
+The base owns the plumbing: `rng` is a counter-based generator keyed by (run seed, suite, task, scene (the init
+index, or a fresh placement's token: `EpisodeContext.scene`), stressor name, step, query number), so both arms of a pair see the same draw at every (step, query) they share;
 `query` (`harness.policy.Query`: the policy step and the query's number at that step, 0 = the loop's own) says where
 the call happens; `self.note(event, step)` counts what the stressor did, and the counts land in the episode record.
 Sim stressors write model fields through `set_model` so that `restore()` undoes them when the episode ends.

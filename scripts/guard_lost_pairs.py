@@ -3,6 +3,8 @@ failure) what its accepted decisions said: why each repair looked better than th
 
     python scripts/guard_lost_pairs.py results/fam/base [--rows-only]
 
+Run from the repository root (it imports harness).
+
 Reads each run's records.jsonl (summary recomputed as scripts/guard_tables.py does). A lost pair whose guarded
 episode accepted no repair lost to nothing the guard did (the arms differ only by what the guard changed, so such a
 pair cannot exist while the stress is shared); one with repairs lists them, first to last: step, the repair kind,
@@ -51,10 +53,19 @@ def lost_pair_lines(key: str, guarded: dict[str, Any]) -> list[str]:
     return lines
 
 
-def gripper_evidence(records: list[dict[str, Any]], false_alarm: float = 0.02) -> str:
+def false_alarm_of(run: Path) -> float:
+    """The run's guard `false_alarm` (its manifest's guard options, else the guard's default)."""
+    from harness.guard.rcrm.params import RcrmParams
+
+    opts = json.loads((run / "manifest.json").read_text())["protocol"].get("guard_opts") or {}
+    return float(opts.get("false_alarm", RcrmParams().false_alarm))
+
+
+def gripper_evidence(records: list[dict[str, Any]], false_alarm: float) -> str:
     """How often a guarded episode's logged decisions took the gripper-evidence path: flagged only by the reversal
-    rule on a chunk whose clean p-value is above `false_alarm`, so the guard re-drew before acting; kept (every
-    re-draw agreed with the chunk, or none was possible) or repaired (a re-draw disagreed)."""
+    rule on a chunk whose clean p-value is above `false_alarm`, so the guard re-drew before acting; repaired (the
+    decision was accepted: a re-draw disagreed) or kept (every re-draw agreed, none was possible, or no candidate
+    lowered the risk)."""
     kept = repaired = episodes = 0
     for r in records:
         if r.get("type") != "episode" or r.get("arm") != "guarded":
@@ -65,10 +76,10 @@ def gripper_evidence(records: list[dict[str, Any]], false_alarm: float = 0.02) -
             if d.get("kind") != "chunk" or set(recv.get("rules") or {}) != {"reversal"} or recv.get("p", 0) <= false_alarm:
                 continue
             hit = True
-            if d.get("why", "").startswith("kept: only a gripper rule"):
-                kept += 1
-            else:
+            if d.get("accepted"):
                 repaired += 1
+            else:
+                kept += 1
         episodes += hit
     return (f"gripper-evidence path (logged decisions): {kept} kept as received, {repaired} repaired after a "
             f"disagreeing re-draw, in {episodes} guarded episodes")
@@ -93,7 +104,7 @@ def main() -> None:
             lost = [(k, arms["guarded"]) for k, arms in sorted(pairs(recs).items())
                     if set(arms) == {"guarded", "unguarded"} and arms["unguarded"]["success"]
                     and not arms["guarded"]["success"]]
-            analyses.append(f"\n#### {label}: {len(lost)} lost pair(s); {gripper_evidence(recs)}\n")
+            analyses.append(f"\n#### {label}: {len(lost)} lost pair(s); {gripper_evidence(recs, false_alarm_of(run))}\n")
             for key, g in lost:
                 analyses += lost_pair_lines(key, g)
     print(HEADER)

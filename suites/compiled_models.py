@@ -11,14 +11,16 @@ absolute path inside the installed packages, so a package upgrade changes the ke
 ~280 MB (its textures, decoded), so the folder is bounded: after each write the least recently used files go until
 it holds at most `RCRM_HARNESS_MODEL_CACHE_GB` (default 3, one suite's scenes). `RCRM_HARNESS_MODEL_CACHE` names
 the folder (default `~/.cache/rcrm-harness/models`) or `off`. A file that cannot be read or written is ignored: the
-XML is compiled as without the cache. A partial write left by a writer that was killed (`<key>.<pid>.partial`, its
-process gone) is removed at the next write.
+XML is compiled as without the cache. A partial write left by a writer that was killed (`*.partial`, untouched for
+`STALE_PARTIAL_S`) is removed at the next write; a write takes about a second.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
+import tempfile
+import time
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -26,6 +28,9 @@ from typing import Any
 CACHE_ENV = "RCRM_HARNESS_MODEL_CACHE"
 LIMIT_ENV = "RCRM_HARNESS_MODEL_CACHE_GB"
 DEFAULT_LIMIT_GB = 3.0
+# A partial file older than this was left by a writer that died: by age, not by pid, because a shared cache folder
+# (an NFS home, containers) sees other machines' writers, whose pids mean nothing here.
+STALE_PARTIAL_S = 600.0
 
 
 def cache_dir() -> Path | None:
@@ -60,19 +65,30 @@ def compile_model(xml: str) -> Any:
     if path.exists():
         try:
             model = mujoco.MjModel.from_binary_path(str(path))
-            os.utime(path)  # recently used: the last to be evicted
-            return model
         except (OSError, ValueError):
-            pass  # unreadable (a partial copy, another MuJoCo build): compile and rewrite it
+            model = None  # unreadable (a partial copy, another MuJoCo build): compile and rewrite it
+        if model is not None:
+            try:
+                os.utime(path)  # recently used: the last to be evicted
+            except OSError:
+                pass  # a read-only cache, or another worker evicted it just now: the model is loaded all the same
+            return model
     model = mujoco.MjModel.from_xml_string(xml)
+    partial = None
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        partial = path.with_suffix(f".{os.getpid()}.partial")
+        fd, name = tempfile.mkstemp(dir=folder, prefix=f"{path.stem}.", suffix=".partial")  # unique per writer
+        os.close(fd)
+        partial = Path(name)
         mujoco.mj_saveModel(model, str(partial), None)
         os.replace(partial, path)  # atomic: a concurrent reader sees the whole file or none
+        partial = None
         _evict(folder, keep=path)
-    except OSError:
+    except (OSError, ValueError):
         pass
+    finally:
+        if partial is not None:
+            partial.unlink(missing_ok=True)
     return model
 
 
@@ -87,9 +103,13 @@ def _evict(folder: Path, keep: Path) -> None:
             files.append((path.stat().st_mtime, path.stat().st_size, path))
         except OSError:
             continue  # removed meanwhile by another worker
+    now = time.time()
     for partial in folder.glob("*.partial"):
-        if not _writer_alive(partial):
-            partial.unlink(missing_ok=True)  # a writer killed mid-write: ~280 MB nothing will ever read
+        try:
+            if now - partial.stat().st_mtime > STALE_PARTIAL_S:
+                partial.unlink(missing_ok=True)  # a writer killed mid-write: ~280 MB nothing will ever read
+        except OSError:
+            continue
     total = sum(size for _, size, _ in files)
     for _, size, path in sorted(files):  # oldest use first
         if total <= limit:
@@ -97,21 +117,6 @@ def _evict(folder: Path, keep: Path) -> None:
         if path != keep:
             path.unlink(missing_ok=True)
             total -= size
-
-
-def _writer_alive(partial: Path) -> bool:
-    """Whether the process named in `<key>.<pid>.partial` still runs (it may be writing the file right now)."""
-    try:
-        pid = int(partial.suffixes[-2].lstrip("."))
-    except (IndexError, ValueError):
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True  # someone else's live process
-    return True
 
 
 def install() -> None:

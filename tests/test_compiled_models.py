@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import time
 
 import pytest
 
@@ -47,18 +48,17 @@ def test_the_cache_evicts_the_least_recently_used_and_can_be_turned_off(tmp_path
     assert list(tmp_path.glob("*.mjb")) == [kept]
 
 
-def test_a_killed_writer_s_partial_file_is_removed_and_a_live_one_s_kept(tmp_path, monkeypatch):
-    import subprocess
-    import sys
-
+def test_a_dead_writer_s_partial_file_is_removed_and_a_fresh_one_kept(tmp_path, monkeypatch):
     monkeypatch.setenv(compiled_models.CACHE_ENV, str(tmp_path))
-    finished = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
-    dead = tmp_path / f"{'a' * 32}.{int(finished.stdout)}.partial"  # that process has exited: its pid is free
-    live = tmp_path / f"{'b' * 32}.{os.getpid()}.partial"  # this process: a write in progress
+    dead = tmp_path / f"{'a' * 32}.x1.partial"  # untouched for longer than any write takes: its writer died
+    live = tmp_path / f"{'b' * 32}.x2.partial"  # just written to: a write in progress (here or on another host)
     for path in (dead, live):
         path.write_bytes(b"half a model")
+    old = time.time() - compiled_models.STALE_PARTIAL_S - 60
+    os.utime(dead, (old, old))
     compiled_models.compile_model(XML.format(size=0.1))
     assert not dead.exists() and live.exists() and len(list(tmp_path.glob("*.mjb"))) == 1
+    assert len(list(tmp_path.glob("*.partial"))) == 1  # the write itself left none behind
 
 
 def test_a_libero_scene_from_the_cache_is_the_scene_libero_compiles(tmp_path, monkeypatch, spatial_suite):

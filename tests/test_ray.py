@@ -71,3 +71,33 @@ def test_a_cluster_s_actors_dial_the_address_they_can_reach(monkeypatch):
     monkeypatch.setenv("RCRM_HARNESS_SERVE_HOST", "10.0.0.7")
     assert serving_host(config("--executor", "ray", "--address", "ray://head:10001")) == ("10.0.0.7", "10.0.0.7")
     assert serving_host(config("--workers", "2")) == ("127.0.0.1", "127.0.0.1")  # the local pool: this machine
+
+
+def test_a_cluster_route_that_is_loopback_is_refused_in_one_line(monkeypatch):
+    """A head whose name resolves to another loopback address than the route's (an /etc/hosts alias of this
+    machine) would make remote actors dial themselves: refused, naming the variable that fixes it."""
+    import socket
+
+    import pytest
+
+    from harness.cli import build_parser
+    from harness.commands.run import config_from_args
+    from harness.errors import UsageError
+    from harness.shared_model import serving_host
+
+    parsed = build_parser().parse_args(["run", "--suite", "spatial", "--plugin", "tests.serving_plugins",
+                                        "--backbone", "gpu-cam", "--executor", "ray", "--address", "ray://head:10001"])
+    config = config_from_args(parsed)[0]
+    monkeypatch.delenv("RCRM_HARNESS_SERVE_HOST", raising=False)
+    monkeypatch.setattr(socket, "gethostbyname", lambda name: "10.1.2.3")  # a head on the network ...
+
+    class LoopbackRoute:  # ... reached, by this machine's routing, from a loopback address
+        def __init__(self, *args): pass
+        def __enter__(self): return self
+        def __exit__(self, *exc): return False
+        def connect(self, target): self.target = target
+        def getsockname(self): return ("127.0.1.1", 5555)
+
+    monkeypatch.setattr(socket, "socket", LoopbackRoute)
+    with pytest.raises(UsageError, match="RCRM_HARNESS_SERVE_HOST"):
+        serving_host(config)

@@ -319,9 +319,11 @@ class RcrmGuard(Guard):
         search_log = None
         if self._gripper_rule_alone(ev):
             # The gripper rules alone are not enough evidence: a real switch that the channel postponed (a delay)
-            # arrives late in a chunk and looks like a flip to the late-switch rule. Re-draw first; when every
+            # arrives late in a chunk and looks like a flip to the reversal rule. Re-draw first; when every
             # re-draw commands the gripper as the received chunk does, the command is the backbone's own and the
             # chunk runs as received (measured: action-delay lost 2 of 2 pairs to projections of real switches).
+            # With no re-draw left in the budget the chunk also runs as received: without a second opinion a lone
+            # gripper rule is not evidence enough to act (a deliberate trade, `tests/test_guard_gripper_evidence.py`).
             n = min(p.votes, self.budget.available(step))
             if n > 0:
                 samples += [np.asarray(requery(), dtype=np.float64) for _ in range(n)]
