@@ -20,12 +20,10 @@ def load(run: Path) -> tuple[dict[str, Any], list[dict[str, Any]]] | None:
     if not (run / "summary.json").exists():
         return None
     # Recomputed from the records with the current statistics (a summary.json written by an older harness may lack
-    # keys, e.g. the shown interval); the same function `rcrm-harness report` uses.
-    from harness.records import read_records
-    from harness.runner import final_records
-    from harness.summary import summarize
+    # keys, e.g. the shown interval), with the run's stress conditions: what `rcrm-harness report` reads.
+    from harness.report.data import load_run
 
-    summary = summarize(final_records(read_records(run / "records.jsonl")))
+    summary = load_run(run).summary
     records = [json.loads(line) for line in (run / "records.jsonl").read_text().splitlines() if line.strip()]
     return summary, records
 

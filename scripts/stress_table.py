@@ -19,12 +19,11 @@ from guard_tables import HEADER, condition_row, inits_of
 
 
 def load_run(run: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    from harness.records import read_records
-    from harness.runner import final_records
-    from harness.summary import summarize
+    """The summary as `rcrm-harness report` computes it (with the run's stress conditions), and the final records."""
+    from harness.report.data import load_run as load
 
-    final = final_records(read_records(run / "records.jsonl"))
-    return summarize(final), [json.loads(r.to_json()) for r in final]
+    data = load(run)
+    return data.summary, [json.loads(r.to_json()) for r in data.records]
 
 
 def label_of(stress_id: str, entry: dict[str, Any]) -> str:
