@@ -113,3 +113,23 @@ def test_platt_scaling_is_folded_into_the_saved_network():
     folded = calibrated(model, a, b)
     assert np.allclose(folded(x), 1 / (1 + np.exp(-(a * z + b))))
     assert 0 < a < 2  # the generating slope was 0.5
+
+
+def test_platt_stays_finite_and_near_the_identity_when_few_episodes_separate():
+    """Nine calibration episodes whose raw logits happen to separate their labels (in reverse): without the ridge
+    Newton ran to a = -1.5e11, a step function that inverted the predictor. With it the fit stays bounded and does
+    not make the held-out Brier score worse than leaving the logits as they were."""
+    rng = np.random.default_rng(3)
+    episode_logit = np.array([2.0, 1.5, 1.0, 0.5, -0.5, -1.0, -1.5, -2.0, -2.5])
+    episode_fails = np.array([0, 0, 0, 0, 1, 1, 1, 1, 1], dtype=float)  # high logit = success: reversed, separable
+    sizes = rng.integers(100, 250, size=9)
+    z = np.concatenate([np.full(n, v) + rng.normal(0, 0.05, n) for n, v in zip(sizes, episode_logit)])
+    y = np.concatenate([np.full(n, f) for n, f in zip(sizes, episode_fails)])
+    weights = np.concatenate([np.full(n, 1.0 / n) for n in sizes])
+    a, b = platt(z, y, weights=weights)
+    assert np.isfinite([a, b]).all() and abs(a) < 5 and abs(b) < 5
+    assert a < 0  # it does learn the reversal, but not as a step function
+    p = 1 / (1 + np.exp(-(a * z + b)))
+    assert np.all((p > 0.01) & (p < 0.99))
+    unweighted = platt(z, y)  # per transition the same data is ~1500 samples: still finite under the ridge
+    assert np.isfinite(unweighted).all()

@@ -38,23 +38,46 @@ def split_episodes(episodes: list[str], heldout: float,
     return set(order[n_out:]), set(order[:n_cal]), set(order[n_cal:n_out])
 
 
-def platt(z: np.ndarray, y: np.ndarray, iters: int = 200) -> tuple[float, float]:
-    """(a, b) maximising the likelihood of y under sigmoid(a z + b): Newton's method, Platt's smoothed targets."""
+def platt(z: np.ndarray, y: np.ndarray, iters: int = 200, weights: np.ndarray | None = None,
+          ridge: float = 1.0) -> tuple[float, float]:
+    """(a, b) maximising the likelihood of y under sigmoid(a z + b), Platt's smoothed targets, with a ridge pulling
+    (a, b) towards the identity (1, 0): Newton's method with a backtracking line search on the penalised loss.
+
+    Why the ridge: the calibration split holds few episodes, and every transition of an episode has the episode's
+    label. When the raw logits happen to separate those episodes, the plain likelihood has no maximum and Newton runs
+    to a step function (seen: a = -1.5e11 on 9 episodes, which inverted a predictor and tripled its Brier score).
+    `weights` (default 1 each) weigh the samples in that loss; `fit_channels` gives each episode a total weight of 1,
+    so the ridge's pull is measured against the number of episodes, not of transitions."""
     z = np.asarray(z, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
-    pos, neg = y.sum(), len(y) - y.sum()
+    w = np.ones_like(z) if weights is None else np.asarray(weights, dtype=np.float64)
+    pos, neg = np.sum(w * (y > 0.5)), np.sum(w * (y <= 0.5))
     t = np.where(y > 0.5, (pos + 1) / (pos + 2), 1 / (neg + 2))
-    a, b = 1.0, 0.0
+    prior = np.array([1.0, 0.0])
+
+    def loss(theta: np.ndarray) -> float:
+        u = theta[0] * z + theta[1]
+        # -[t log p + (1 - t) log(1 - p)], written stably: log(1 + e^u) - t u
+        return float(np.sum(w * (np.logaddexp(0.0, u) - t * u)) + 0.5 * ridge * np.sum((theta - prior) ** 2))
+
+    theta = prior.copy()
+    current = loss(theta)
     for _ in range(iters):
-        p = 1 / (1 + np.exp(-np.clip(a * z + b, -50, 50)))
-        g = np.array([np.sum((p - t) * z), np.sum(p - t)])
-        w = p * (1 - p) + 1e-12
-        h = np.array([[np.sum(w * z * z), np.sum(w * z)], [np.sum(w * z), np.sum(w)]]) + 1e-9 * np.eye(2)
+        p = 1 / (1 + np.exp(-np.clip(theta[0] * z + theta[1], -50, 50)))
+        g = np.array([np.sum(w * (p - t) * z), np.sum(w * (p - t))]) + ridge * (theta - prior)
+        c = w * p * (1 - p) + 1e-12
+        h = np.array([[np.sum(c * z * z), np.sum(c * z)], [np.sum(c * z), np.sum(c)]]) + ridge * np.eye(2)
         step = np.linalg.solve(h, g)
-        a, b = a - step[0], b - step[1]
-        if np.max(np.abs(step)) < 1e-10:
+        scale = 1.0
+        while scale > 1e-8 and loss(theta - scale * step) > current:
+            scale /= 2  # backtrack: never take a step that makes the penalised loss worse
+        if scale <= 1e-8:
             break
-    return float(a), float(b)
+        theta = theta - scale * step
+        current = loss(theta)
+        if np.max(np.abs(scale * step)) < 1e-10:
+            break
+    return float(theta[0]), float(theta[1])
 
 
 def logit_of(model: NumpyMLP, x: np.ndarray) -> np.ndarray:
@@ -156,7 +179,9 @@ def fit_channels(rows: list[Labelled], rng: np.random.Generator, *, heldout: flo
     x_ca, _, f_ca, _ = arrays(ca)
     x_te, s_te, f_te, l_te = arrays(te)
     raw = fit_mlp(x_tr, f_tr, rng, hidden=hidden, output="sigmoid", inputs="features", epochs=epochs)
-    a, b = platt(logit_of(raw, x_ca), f_ca)
+    cal_ids = [r.transition.episode for r in ca]
+    per_episode = {e: cal_ids.count(e) for e in set(cal_ids)}
+    a, b = platt(logit_of(raw, x_ca), f_ca, weights=np.array([1.0 / per_episode[e] for e in cal_ids]))
     neural = calibrated(raw, a, b)
     value = fit_mlp(s_tr, l_tr, rng, hidden=hidden, output="linear", inputs="next_state", epochs=epochs, lr=0.1)
     rho = neural(x_te)
