@@ -109,6 +109,20 @@ def prepare_run_dir(out: Path, resume: bool, manifest: dict[str, Any] | None) ->
     return []
 
 
+def note_resumption(manifest_path: Path, current: dict[str, Any], episodes: int) -> None:
+    """Append to the manifest which code ran the episodes a resume adds: the protocol matched, but the commit may
+    differ (a guard re-measured against reused unguarded records runs all of its arm this way)."""
+    try:
+        doc = json.loads(manifest_path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return  # prepare_run_dir has read it; a file gone meanwhile loses only this note
+    doc.setdefault("resumptions", []).append({
+        "at": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"), "git": current.get("git"),
+        "command": current.get("command"), "episodes": episodes,
+    })
+    write_json_atomic(manifest_path, doc)
+
+
 def load_resume_config(run_dir: Path) -> tuple[RunConfig, list[str]]:
     """The config a run was started with, from its manifest (for `run --resume DIR` with nothing else)."""
     from harness.config import StressCondition
@@ -179,6 +193,8 @@ def execute(
             executor.close()  # they have written nothing
         raise
     todo = pending(config, existing)
+    if resume and existing and todo:
+        note_resumption(run_dir / "manifest.json", manifest, len(todo))
     if executor is None:
         executor = make_executor(config, run_id, str(run_dir))
         executor.start(todo)  # workers load and build their first envs while the rest of start-up runs

@@ -8,7 +8,7 @@ deterministic), so re-measuring a changed guard needs only its guarded arm. DST 
 SRC's manifest with the protocol's guard options set to the given ones (the resume check compares the protocol),
 and, with `--calibration`, the protocol's calibration path set to PATH (the same file read from another
 checkout: its digest is in every guarded record), plus `reused_unguarded_from` naming SRC, so the run says what it reused. The guarded arm then runs in full, on the
-code of the checkout that runs it (its records carry that commit).
+code of the checkout that runs it (the manifest's `resumptions` names that commit).
 """
 
 from __future__ import annotations

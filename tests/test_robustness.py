@@ -189,3 +189,10 @@ def test_resume_after_a_torn_last_line(tmp_path):
     assert "torn final line" in proc.stderr
     records = records_of(out)
     assert [r.init_index for r in records] == [0, 1]
+    # the manifest says which code ran the episode the resume added (and a resume with nothing to do adds nothing)
+    import json
+
+    notes = json.loads((out / "manifest.json").read_text())["resumptions"]
+    assert len(notes) == 1 and notes[0]["episodes"] == 1 and notes[0]["git"] and "--resume" in notes[0]["command"]
+    assert run_cli(*args, "--resume", str(out)).returncode == 0
+    assert len(json.loads((out / "manifest.json").read_text())["resumptions"]) == 1
