@@ -116,6 +116,28 @@ def test_a_late_flip_that_re_draws_disagree_with_is_still_repaired(scene, loaded
     assert (np.sign(out[:, 6]) == np.sign(delayed[0, 6])).all()
 
 
+def test_a_switch_a_rule_clean_re_draw_confirms_is_not_projected_away(scene, loaded):
+    # Measured (action-drop@3, task 6, init 1): a drop held action 0 at the previous command, so the expert's switch
+    # came at action 1, a late switch for the strict rule. One re-draw (no drop) switched at action 0, another drew
+    # the same drop: they disagree with the chunk, so the guard repaired, and chose the projection (lowest risk,
+    # gripper held at the old sign for the whole chunk) over the clean re-draw. The grasp came 8 steps late, twice.
+    ep, c, _ = scene
+    chunks = ep["chunks"]
+    prev, cur = np.asarray(chunks[c - 1]["actions"]), np.asarray(chunks[c]["actions"])
+    dropped = cur.copy()
+    dropped[0] = prev[-1]  # action-drop (hold): action 0 never arrived, the previous command repeats
+    draws = iter([cur.copy(), dropped.copy()] * 4)
+    guard = _guard(loaded)
+    out = _review_at_switch(guard, ep, c, dropped, lambda: next(draws))
+    d = guard.report()["decisions"][-1]
+    assert "reversal" in d["received"]["rules"], "the strict rule objects to the switch at action 1"
+    new = _sign(cur[0, 6])
+    assert _sign(out[-1, 6]) == new, f"the switch survives the review ({d['chosen']}: {d['why']})"
+    assert "confirmed by rule-clean re-draw" in d["why"]
+    names = {cand["name"] for cand in d["candidates"]}
+    assert "project" in names and d["chosen"] != "project", "the projection competed, and lost"
+
+
 def test_without_a_re_draw_the_rule_alone_changes_nothing(scene, loaded):
     ep, c, delayed = scene
     guard = _guard(loaded, max_queries_step=0)

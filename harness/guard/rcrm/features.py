@@ -158,6 +158,15 @@ def same_gripper(a: np.ndarray, b: np.ndarray, start: float) -> bool:
     return len(a) == len(b) and bool(np.array_equal(gripper_signs(a, start), gripper_signs(b, start)))
 
 
+def switch_to(actions: np.ndarray, start: float) -> float | None:
+    """The gripper sign a chunk ends on when it is not `start` (the chunk switches the gripper), else None."""
+    a = sanitize(actions)[0]
+    if len(a) == 0:
+        return None
+    end = float(gripper_signs(a, start)[-1])
+    return end if end != start else None
+
+
 def reversal_mask(signs: np.ndarray, start: float, dwell: int) -> np.ndarray:
     """True for commands in a run shorter than `dwell` whose neighbours on both sides have the other sign.
     The left neighbour of the chunk's first run is the last executed command. When the right neighbour is the

@@ -27,7 +27,7 @@ from harness.guard.rcrm.calibration import Fitted, collect, episodes_of, fit, re
 from harness.guard.rcrm.centering import ContextCenter, context_key
 from harness.guard.rcrm.channels import RewardCenter
 from harness.guard.rcrm.audit import Candidate, Eval, brief, change_log, changed_rows, num, vec, vec_rows
-from harness.guard.rcrm.features import RULES, History, Workspace, compute, phase_of, same_gripper
+from harness.guard.rcrm.features import RULES, History, Workspace, compute, phase_of, same_gripper, switch_to
 from harness.guard.rcrm.mlp import load_model
 from harness.guard.rcrm.params import RcrmParams, switches
 from harness.guard.rcrm.repair import Budget, admissible, plan_fallback, project, vote
@@ -317,7 +317,9 @@ class RcrmGuard(Guard):
         queries = 0
         refused = False
         search_log = None
+        switch = None  # the gripper switch the received chunk commands, when only a gripper rule objects to it
         if self._gripper_rule_alone(ev):
+            switch = switch_to(chunk, self.hist.grip)
             # The gripper rules alone are not enough evidence: a real switch that the channel postponed (a delay)
             # arrives late in a chunk and looks like a flip to the reversal rule. Re-draw first; when every
             # re-draw commands the gripper as the received chunk does, the command is the backbone's own and the
@@ -375,7 +377,8 @@ class RcrmGuard(Guard):
             if planned is not None:
                 cands.append(self._candidate(f"plan({best.name})" if best is not None else "plan", planned,
                                              obs.proprio, key, queries))
-        chosen = self._choose(ev, cands)
+        eligible, confirmed = self._confirmed_switch(cands, switch)
+        chosen = self._choose(ev, eligible)
         accepted = chosen is not None
         out = chosen.ev.chunk if chosen is not None else chunk
         changed = changed_rows(chunk, out)
@@ -388,13 +391,14 @@ class RcrmGuard(Guard):
                              len(changed))
             self.repairs.append([step, num(ev.risk, 6), num(chosen.ev.risk, 6), queries])
             why = (f"risk {ev.risk:.3f} -> {chosen.ev.risk:.3f} with {chosen.name} "
-                   f"(reduction >= {p.risk_threshold}, {queries} extra queries)")
+                   f"(reduction >= {p.risk_threshold}, {queries} extra queries)" + confirmed)
         else:
+            best = min(eligible, key=Candidate.order) if eligible else None
             if best is None:
                 why = "kept: no repair candidate"
             else:
                 why = (f"kept: best candidate {best.name} lowers risk by {ev.risk - best.ev.risk:.3f} "
-                       f"< {p.risk_threshold}" + ("; re-query budget exhausted" if refused else ""))
+                       f"< {p.risk_threshold}" + ("; re-query budget exhausted" if refused else "") + confirmed)
             return self._keep(step, ev, chunk, cands, queries, why, search_log)
         self._record(step, ev, chunk, out, changed, chosen, cands, queries, why, search_log)
         return out
@@ -426,6 +430,29 @@ class RcrmGuard(Guard):
             "extra_queries": queries,
             **({"search": search_log} if search_log else {}),
         })
+
+    def _confirmed_switch(self, cands: list[Candidate], switch: float | None) -> tuple[list[Candidate], str]:
+        """The candidates a repair may choose from, and a note for the decision record.
+
+        On the gripper-evidence path (`switch` set: only a gripper rule objects to a chunk that switches the
+        gripper), a re-draw that passes every rule and switches the gripper the same way confirms the switch as
+        the backbone's own: the rule objected to when it came (an action-drop that held action 0 moves the
+        expert's close to action 1, a late switch for the strict rule), not to whether. Then only candidates that
+        keep the switch compete. A projection that removes it invents a plan the backbone never proposed, and its
+        lower risk is the rule's view alone (measured: action-drop@3 lost task 6, init 1 to a projection that held
+        the gripper open 8 steps, over a clean re-draw)."""
+        if switch is None:
+            return cands, ""
+        grip = self.hist.grip
+        confirming = [c.name for c in cands if c.name.startswith("sample") and not c.ev.rule_hits.any()
+                      and switch_to(c.ev.chunk, grip) == switch]
+        if not confirming:
+            return cands, ""
+        keeps = [switch_to(c.ev.chunk, grip) == switch for c in cands]
+        eligible = [c for c, k in zip(cands, keeps) if k]
+        left_out = [c.name for c, k in zip(cands, keeps) if not k]
+        return eligible, (f"; the gripper switch is confirmed by rule-clean re-draw {confirming[0]}"
+                          + (f", so {', '.join(left_out)} (no switch) could not be chosen" if left_out else ""))
 
     def _gripper_rule_alone(self, ev: Eval) -> bool:
         """Flagged only because a gripper-reversal rule fails, on a chunk the calibrated heuristics call ordinary
