@@ -65,8 +65,9 @@ def gripper_evidence(records: list[dict[str, Any]], false_alarm: float) -> str:
     """How often a guarded episode's logged decisions took the gripper-evidence path: flagged only by the reversal
     rule on a chunk whose clean p-value is above `false_alarm`, so the guard re-drew before acting; repaired (the
     decision was accepted: a re-draw disagreed) or kept (every re-draw agreed, none was possible, or no candidate
-    lowered the risk)."""
-    kept = repaired = episodes = 0
+    lowered the risk); and of the repairs, how many a rule-clean re-draw that kept the chunk's gripper switch
+    confirmed (then only candidates keeping the switch could be chosen)."""
+    kept = repaired = confirmed = episodes = 0
     for r in records:
         if r.get("type") != "episode" or r.get("arm") != "guarded":
             continue
@@ -78,11 +79,13 @@ def gripper_evidence(records: list[dict[str, Any]], false_alarm: float) -> str:
             hit = True
             if d.get("accepted"):
                 repaired += 1
+                confirmed += "confirmed by rule-clean re-draw" in d.get("why", "")
             else:
                 kept += 1
         episodes += hit
     return (f"gripper-evidence path (logged decisions): {kept} kept as received, {repaired} repaired after a "
-            f"disagreeing re-draw, in {episodes} guarded episodes")
+            f"disagreeing re-draw ({confirmed} of them to a switch a rule-clean re-draw confirmed), in {episodes} "
+            "guarded episodes")
 
 
 def main() -> None:
