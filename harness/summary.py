@@ -19,7 +19,7 @@ and no difference, interval or test (a silently smaller sample would look like a
 
 from __future__ import annotations
 
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
@@ -46,6 +46,11 @@ if TYPE_CHECKING:
 SCHEMA_VERSION = 1  # keys were only added since the first version; readers of version 1 keep working
 BOOTSTRAP_KEY = "rcrm-harness/summary/paired-bootstrap"
 MIN_DISCORDANT_FOR_BOOTSTRAP = 10
+# The task-stratified bootstrap resamples each task's pairs; with n pairs a task its variance is (n - 1)/n of the
+# data's, so few pairs a task make its intervals too narrow. Measured (10 tasks, heterogeneous effects, >= 10
+# discordant pairs, 95% nominal): 2 pairs a task cover 0.77, 5 cover 0.88, 10 cover 0.93; Tango's score interval
+# 0.94-0.98 at each (`tests/test_stats.py::test_the_interval_shown_covers_with_two_pairs_a_task`).
+MIN_PAIRS_PER_TASK_FOR_BOOTSTRAP = 10
 GUARD_COST_FIELDS = ("interventions", "extra_queries", "added_latency_s")
 
 
@@ -100,8 +105,8 @@ def summarize(
             "non_inferiority": ("shown: score interval's lower end (one-sided 97.5%) above -margin; regression: exact "
                                 "McNemar one-sided p < 2.5% with more unguarded-only pairs, or difference <= -margin; "
                                 "else inconclusive"),
-            "interval_shown": (f"BCa bootstrap with at least {MIN_DISCORDANT_FOR_BOOTSTRAP} discordant pairs, "
-                               "else the score interval"),
+            "interval_shown": (f"BCa bootstrap with at least {MIN_DISCORDANT_FOR_BOOTSTRAP} discordant pairs and "
+                               f"{MIN_PAIRS_PER_TASK_FOR_BOOTSTRAP} pairs in every task, else the score interval"),
             "holm_family": family,
         },
     }
@@ -181,7 +186,8 @@ def paired_summary(
     out["bootstrap"] = boot.as_dict()
     score = score_interval(d.guarded_only, d.unguarded_only, d.pairs, confidence)
     out["score_interval"] = {"interval": score.as_list(), "method": "Tango score", "confidence": confidence}
-    out["interval"] = shown_interval(out["bootstrap"], out["score_interval"], d.guarded_only + d.unguarded_only)
+    out["interval"] = shown_interval(out["bootstrap"], out["score_interval"], d.guarded_only + d.unguarded_only,
+                                     min(Counter(strata.tolist()).values()))
     # The verdict is always the score test's: a bootstrap of few discordant pairs cannot decide anything.
     out["non_inferiority"] = non_inferiority(d.guarded_only, d.unguarded_only, d.pairs, margin, confidence).as_dict()
     g_recs = [r for r in records if r.arm == "guarded"]
@@ -196,20 +202,26 @@ def paired_summary(
     return out
 
 
-def shown_interval(bootstrap: dict[str, Any], score: dict[str, Any], discordant: int) -> dict[str, Any]:
+def shown_interval(bootstrap: dict[str, Any], score: dict[str, Any], discordant: int,
+                   smallest_task: int) -> dict[str, Any]:
     """The interval a reader is shown for the paired difference: the bootstrap's BCa where it is valid, else the score
     interval, with the reason.
 
     The stratified bootstrap describes a stressed effect well when there is something to resample; with no discordant
-    pair every resample equals the data (a zero-width interval), and with only a handful its intervals are too narrow
-    (they cannot reach beyond the differences observed). Below MIN_DISCORDANT_FOR_BOOTSTRAP discordant pairs, or
-    where BCa is undefined, the score interval, valid at any discordance, is shown instead.
+    pair every resample equals the data (a zero-width interval), with only a handful its intervals are too narrow
+    (they cannot reach beyond the differences observed), and so they are when a task holds few pairs (`smallest_task`,
+    the fewest pairs of any task: 2 a task, as with `--init 0-1`, covered 77% for a nominal 95%). Below
+    MIN_DISCORDANT_FOR_BOOTSTRAP discordant pairs or MIN_PAIRS_PER_TASK_FOR_BOOTSTRAP pairs in a task, or where BCa is
+    undefined, the score interval, valid at any discordance, is shown instead.
     """
     if bootstrap["method"] == "degenerate" or discordant == 0:
         reason = "no pair differs, so every bootstrap resample equals the data (a zero-width interval)"
     elif discordant < MIN_DISCORDANT_FOR_BOOTSTRAP:
         reason = (f"only {discordant} discordant pair(s): a bootstrap of so few cannot reach beyond the differences "
                   f"observed (it needs {MIN_DISCORDANT_FOR_BOOTSTRAP})")
+    elif smallest_task < MIN_PAIRS_PER_TASK_FOR_BOOTSTRAP:
+        reason = (f"a task holds only {smallest_task} pair(s): a bootstrap that resamples within tasks is too narrow "
+                  f"with so few (it needs {MIN_PAIRS_PER_TASK_FOR_BOOTSTRAP} a task)")
     elif bootstrap["bca"] is None:
         reason = "BCa is undefined here (the observed difference sits at the edge of the bootstrap distribution)"
     else:

@@ -261,6 +261,41 @@ def test_coverage_near_nominal():
     assert abs(hit_pct / sims - 0.95) <= 0.03, hit_pct / sims
 
 
+def test_the_interval_shown_covers_with_two_pairs_a_task():
+    """`--init 0-1` on 10 tasks: 2 pairs a task. The task-stratified bootstrap resamples each task's two pairs, so
+    its variance is half the data's and its BCa interval covers ~0.77 for a nominal 0.95 (a guard campaign showed
+    [+50, +70] for 12 won / 0 lost of 20, where Tango's score interval is [+34, +78]). The interval shown to a reader
+    must cover: with so few pairs a task it is the score interval. Heterogeneous tasks, effects of +20 to +60 points,
+    runs with >= 10 discordant pairs (where the bootstrap used to be shown). 200 runs: Monte Carlo error ~0.015."""
+    from harness.summary import shown_interval
+
+    rng = np.random.default_rng(20261219)
+    tasks = np.repeat(np.arange(10), 2)
+    hit = hit_bootstrap = runs = 0
+    while runs < 200:
+        pu = rng.uniform(0.1, 0.6, 10)
+        pg = np.clip(pu + rng.uniform(0.2, 0.6, 10), 0.0, 0.98)
+        u = rng.random(20) < pu[tasks]
+        g = rng.random(20) < pg[tasks]
+        won, lost = int((g & ~u).sum()), int((u & ~g).sum())
+        if won + lost < 10:
+            continue
+        runs += 1
+        truth = float(np.mean(pg - pu))
+        boot = paired_bootstrap(u, g, tasks, rng, n_resamples=1000).as_dict()
+        score = {"interval": score_interval(won, lost, 20).as_list(), "method": "Tango score", "confidence": 0.95}
+        shown = shown_interval(boot, score, won + lost, smallest_task=2)
+        assert shown["method"] == "Tango score" and "only 2 pair(s)" in shown["reason"]
+        lo, hi = shown["interval"]
+        hit += lo <= truth <= hi
+        blo, bhi = boot["bca"] or boot["percentile"]
+        hit_bootstrap += blo <= truth <= bhi
+    assert hit / runs >= 0.92, hit / runs
+    assert hit_bootstrap / runs < 0.88, "the bootstrap would have been too narrow here (why it is not shown)"
+    # with 10 pairs a task the bootstrap's interval is shown again
+    assert shown_interval(boot, score, 12, smallest_task=10)["method"] == "BCa bootstrap"
+
+
 # -- score interval and non-inferiority ---------------------------------------------------------------------------
 #
 # The grid of the gate's operating range: pair counts, and the guarded-only rate r of a world whose unguarded-only
