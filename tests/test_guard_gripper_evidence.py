@@ -131,6 +131,8 @@ def test_a_switch_a_rule_clean_re_draw_confirms_is_not_projected_away(scene, loa
     out = _review_at_switch(guard, ep, c, dropped, lambda: next(draws))
     d = guard.report()["decisions"][-1]
     assert "reversal" in d["received"]["rules"], "the strict rule objects to the switch at action 1"
+    # a failing rule, not the clean p-value, set rho_before, and the record says so
+    assert d["rho_before"] == 1.0 and d["risk_source"] == "clean p-value; rho_before 1: a hard rule fails"
     new = _sign(cur[0, 6])
     assert _sign(out[-1, 6]) == new, f"the switch survives the review ({d['chosen']}: {d['why']})"
     assert "confirmed by rule-clean re-draw" in d["why"]

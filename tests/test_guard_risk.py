@@ -30,7 +30,8 @@ def test_with_a_failure_predictor_rho_is_its_probability_and_repairs_lower_it(tm
     bad = lambda arm, ep: burst(smooth(arm, ep), (ep, arm.step), p=0.4)  # noqa: E731
     rep, _, _ = drive(g, bad, lambda arm, ep, number: smooth(arm, ep), ep=7, steps=96)
     chunk_decisions = [d for d in rep["decisions"] if d["kind"] == "chunk"]
-    assert chunk_decisions and all(d["risk_source"] == "failure predictor" for d in chunk_decisions)
+    assert chunk_decisions and all(d["risk_source"] == "failure predictor" + (
+        "; rho_before 1: a hard rule fails" if d["received"]["rules"] else "") for d in chunk_decisions)
     accepted = [d for d in chunk_decisions if d["accepted"]]
     kept = [d for d in chunk_decisions if not d["accepted"]]
     assert accepted, "the burst should be repaired somewhere"

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -180,7 +181,7 @@ def fit_channels(rows: list[Labelled], rng: np.random.Generator, *, heldout: flo
     x_te, s_te, f_te, l_te = arrays(te)
     raw = fit_mlp(x_tr, f_tr, rng, hidden=hidden, output="sigmoid", inputs="features", epochs=epochs)
     cal_ids = [r.transition.episode for r in ca]
-    per_episode = {e: cal_ids.count(e) for e in set(cal_ids)}
+    per_episode = Counter(cal_ids)
     a, b = platt(logit_of(raw, x_ca), f_ca, weights=np.array([1.0 / per_episode[e] for e in cal_ids]))
     neural = calibrated(raw, a, b)
     value = fit_mlp(s_tr, l_tr, rng, hidden=hidden, output="linear", inputs="next_state", epochs=epochs, lr=0.1)

@@ -424,7 +424,8 @@ class RcrmGuard(Guard):
             "accepted": chosen is not None,
             "rho_before": num(ev.risk, 6),
             "rho_after": num(chosen.ev.risk, 6) if chosen is not None else None,
-            "risk_source": self.risk_source,
+            # a hard rule sets rho to 1 whatever the risk model says: the record says which decided rho_before
+            "risk_source": self.risk_source + ("; rho_before 1: a hard rule fails" if ev.rule_hits.any() else ""),
             "why": why,
             "changed": change_log(chunk, out, changed),
             "extra_queries": queries,
