@@ -444,12 +444,11 @@ class RcrmGuard(Guard):
         the gripper open 8 steps, over a clean re-draw)."""
         if switch is None:
             return cands, ""
-        grip = self.hist.grip
-        confirming = [c.name for c in cands if c.name.startswith("sample") and not c.ev.rule_hits.any()
-                      and switch_to(c.ev.chunk, grip) == switch]
+        keeps = [switch_to(c.ev.chunk, self.hist.grip) == switch for c in cands]
+        confirming = [c.name for c, k in zip(cands, keeps)
+                      if k and c.name.startswith("sample") and not c.ev.rule_hits.any()]
         if not confirming:
             return cands, ""
-        keeps = [switch_to(c.ev.chunk, grip) == switch for c in cands]
         eligible = [c for c, k in zip(cands, keeps) if k]
         left_out = [c.name for c, k in zip(cands, keeps) if not k]
         return eligible, (f"; the gripper switch is confirmed by rule-clean re-draw {confirming[0]}"
