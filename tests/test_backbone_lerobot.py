@@ -203,6 +203,39 @@ def test_a_chunk_is_what_select_action_would_execute(folders, real_obs):
     assert not np.allclose(backbone.act(moved), chunk)
 
 
+def test_temporal_ensembling_is_lerobots_own_act_ensembler(folders, real_obs):
+    """`temporal_ensemble=C` is lerobot-eval's `--policy.temporal_ensemble_coeff=C --policy.n_action_steps=1`: one
+    action per query, each the weighted mean of every chunk so far that predicted it."""
+    backbone = loaded(folders["act"], temporal_ensemble=0.01)
+    assert backbone.describe()["query_mode"] == "step" and backbone.spec().chunk_size == 1
+    assert backbone.describe()["temporal_ensemble_coeff"] == 0.01
+    from lerobot.configs.policies import PreTrainedConfig
+    from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+    config = PreTrainedConfig.from_pretrained(folders["act"])
+    config.device, config.n_action_steps, config.temporal_ensemble_coeff = "cpu", 1, 0.01
+    policy = get_policy_class(config.type).from_pretrained(folders["act"], config=config).eval()
+    pre, post = make_pre_post_processors(config, pretrained_path=str(folders["act"]))
+    observations = [real_obs.replace(proprio=real_obs.proprio + 0.05 * k) for k in range(3)]
+    backbone.reset("pick up the black bowl", CONTEXT)
+    ours = np.concatenate([backbone.act(o) for o in observations])
+    policy.reset()
+    with torch.inference_mode():
+        expected = np.stack([post(policy.select_action(pre(backbone.batch(o)))).double().numpy()[0]
+                             for o in observations])
+    np.testing.assert_allclose(ours, expected, rtol=1e-6, atol=1e-7)
+    # Not the plain step-by-step policy: from the second step on, earlier chunks are averaged in.
+    plain = loaded(folders["act"], chunk_size=1)
+    plain.reset("pick up the black bowl", CONTEXT)
+    unensembled = np.concatenate([plain.act(o) for o in observations])
+    np.testing.assert_allclose(ours[0], unensembled[0], rtol=1e-6, atol=1e-7)
+    assert not np.allclose(ours[1:], unensembled[1:])
+    with pytest.raises(UsageError, match="has no temporal ensembling"):
+        inspect_folder(str(folders["diffusion"]), (), temporal_ensemble=0.01)
+    with pytest.raises(UsageError, match="drop n_action_steps=10"):
+        inspect_folder(str(folders["act"]), (), n_action_steps=10, temporal_ensemble=0.01)
+
+
 def test_diffusion_with_history_steps_one_action_at_a_time_and_repeats(folders, real_obs):
     backbone = loaded(folders["diffusion"])
     spec = backbone.spec()

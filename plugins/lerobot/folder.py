@@ -68,7 +68,8 @@ def parse_rename(items: tuple[str, ...]) -> dict[str, str]:
     return out
 
 
-def inspect_folder(path: str, rename_items: tuple[str, ...], n_action_steps: int = 0, resize: int = 0) -> FolderPlan:
+def inspect_folder(path: str, rename_items: tuple[str, ...], n_action_steps: int = 0, resize: int = 0,
+                   temporal_ensemble: float = 0.0) -> FolderPlan:
     """Check a folder the way loading would fail, without loading it; raise `UsageError` naming the fix."""
     if not path:
         raise UsageError("backbone lerobot needs --backbone-opt path=DIR (a folder written by save_pretrained)")
@@ -122,6 +123,17 @@ def inspect_folder(path: str, rename_items: tuple[str, ...], n_action_steps: int
     n_obs = int(config.get("n_obs_steps", 1) or 1)
     own_steps = int(config.get("n_action_steps", 1) or 1)
     steps = n_action_steps or own_steps
+    ensembled = config.get("temporal_ensemble_coeff") is not None
+    if temporal_ensemble:
+        # ACT's own evaluation mode (lerobot-eval --policy.temporal_ensemble_coeff=C --policy.n_action_steps=1): a
+        # chunk every step, each executed action the weighted mean of every chunk that predicted it.
+        if "temporal_ensemble_coeff" not in config:
+            raise UsageError(f"lerobot temporal_ensemble={temporal_ensemble:g}: a {policy_type} policy has no temporal "
+                             "ensembling (ACT's option); leave temporal_ensemble unset")
+        if n_action_steps > 1:
+            raise UsageError(f"lerobot temporal_ensemble={temporal_ensemble:g} executes one action per query: drop "
+                             f"n_action_steps={n_action_steps} (or set it to 1)")
+        steps, ensembled = 1, True
     limit = _max_action_steps(config, n_obs)
     if limit is not None and steps > limit:
         raise UsageError(f"lerobot n_action_steps={steps}: this {policy_type} policy predicts at most {limit} actions")
@@ -133,7 +145,7 @@ def inspect_folder(path: str, rename_items: tuple[str, ...], n_action_steps: int
         n_obs_steps=n_obs,
         n_action_steps=steps,
         max_action_steps=limit,
-        temporal_ensemble=config.get("temporal_ensemble_coeff") is not None,
+        temporal_ensemble=ensembled,
         image_shapes=image_shapes,
         reads_instruction=_tokenizes(preprocessor),
         resize=resize,

@@ -66,6 +66,9 @@ class LeRobotParams:
         (), help="SOURCE:TARGET key renames, e.g. observation.images.image:observation.images.front (lerobot-eval --rename_map)"
     )
     query: str = param("auto", choices=("auto", "step"), help="auto: whole chunks where that is exact; step: one action per step")
+    temporal_ensemble: float = param(0.0, lo=0.0, hi=10.0, help="ACT only: query every step and execute the "
+                                     "exponentially weighted mean of the overlapping chunks (lerobot's "
+                                     "--policy.temporal_ensemble_coeff; 0.01 in the ACT paper); 0 = the checkpoint's own")
     resize: int = param(0, lo=0, hi=256, help="feed frames resized to SIZE x SIZE (area mean, exactly as `rcrm-harness "
                         "demos --resize SIZE` exported them); 0 = the native 256x256")
 
@@ -91,18 +94,19 @@ class LeRobotPolicy(Backbone):
             check_resize(params.resize)
         except ValueError as exc:
             raise UsageError(f"lerobot {exc}") from None
-        inspect_folder(params.path, params.rename, params.chunk_size, params.resize)
+        inspect_folder(params.path, params.rename, params.chunk_size, params.resize, params.temporal_ensemble)
         check_device(params.device)
 
     @classmethod
     def reads(cls, params: LeRobotParams) -> frozenset[str]:
-        plan = inspect_folder(params.path, params.rename, params.chunk_size, params.resize)
+        plan = inspect_folder(params.path, params.rename, params.chunk_size, params.resize, params.temporal_ensemble)
         return (camera_inputs(plan.cameras.values()) | ({"proprio"} if plan.uses_state else set())
                 | ({"instruction"} if plan.reads_instruction else set()))
 
     def __init__(self, params: LeRobotParams) -> None:
         super().__init__(params)
-        self.plan: FolderPlan = inspect_folder(params.path, params.rename, params.chunk_size, params.resize)
+        self.plan: FolderPlan = inspect_folder(params.path, params.rename, params.chunk_size, params.resize,
+                                               params.temporal_ensemble)
         self.step_mode = params.query == "step" or self.plan.n_obs_steps > 1 or self.plan.temporal_ensemble
         self._facts: dict[str, Any] = {}
 
@@ -122,6 +126,8 @@ class LeRobotPolicy(Backbone):
         config.device = device
         if self.params.chunk_size:
             config.n_action_steps = self.params.chunk_size
+        if self.params.temporal_ensemble:
+            config.temporal_ensemble_coeff, config.n_action_steps = self.params.temporal_ensemble, 1
         policy = get_policy_class(config.type).from_pretrained(folder, config=config)
         policy.eval()
         overrides = self._processor_overrides(folder, device)
@@ -148,6 +154,7 @@ class LeRobotPolicy(Backbone):
             "resize": self.params.resize or None,
             "stochastic": self.stochastic,
             "n_action_steps": self.n_action_steps,
+            "temporal_ensemble_coeff": getattr(config, "temporal_ensemble_coeff", None),
             "n_obs_steps": self.plan.n_obs_steps,
             "inputs": {key: camera for key, camera in self.plan.cameras.items()}
             | ({self._key(STATE_KEY): "proprio (8-D)"} if self.plan.uses_state else {}),
