@@ -127,6 +127,20 @@ def test_a_missing_partner_is_an_error(tmp_path, capsys):
 # -- check --------------------------------------------------------------------------------------------------------
 
 
+def test_check_loads_runs_without_matplotlib(tmp_path):
+    """`check`, `compare` and `audit` read runs through `harness.report` and draw nothing: matplotlib (about 1.5 s to
+    import) waits for the first figure."""
+    import subprocess
+    import sys
+
+    recs = [episode(0, i, arm, True) for i in range(4) for arm in ("unguarded", "guarded")]
+    run = write_run(tmp_path / "run", recs, manifest("run", tasks=[0], inits=range(4)))
+    code = ("import sys; from harness.cli import main; rc = main(['check', sys.argv[1], '--non-regression']); "
+            "print(rc, 'matplotlib' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code, str(run)], capture_output=True, text=True, check=True)
+    assert out.stdout.split()[-1] == "False", out.stdout + out.stderr
+
+
 def test_check_has_three_verdicts_with_their_exit_codes(tmp_path, capsys):
     bad = _clean_run(tmp_path / "bad", harm=0.2, rescue=0.0, seed_rng=1)
     good = _clean_run(tmp_path / "good", harm=0.0, rescue=0.02, seed_rng=2)

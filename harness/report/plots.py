@@ -9,9 +9,10 @@ from __future__ import annotations
 import io
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 ARM_COLORS = {"unguarded": "#ff7f0e", "guarded": "#1f77b4"}  # matplotlib's tab:orange and tab:blue
 ARM_MARKERS = {"unguarded": "s", "guarded": "o"}
@@ -41,7 +42,17 @@ class RatePoint:
     high: float
 
 
+def _figure(figsize: tuple[float, float]) -> Figure:
+    # matplotlib is imported on the first figure, not with the module: `check`, `compare` and `audit` load runs
+    # through `harness.report` and draw nothing (the import costs about 1.5 s).
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=figsize)
+
+
 def to_png(fig: Figure) -> bytes:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
     FigureCanvasAgg(fig)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=DPI, bbox_inches="tight")
@@ -51,7 +62,7 @@ def to_png(fig: Figure) -> bytes:
 def forest_plot(rows: Sequence[ForestRow], margin: float | None, title: str = "") -> bytes:
     """Paired difference per condition: point, preferred interval (thick), percentile interval (thin)."""
     n = max(len(rows), 1)
-    fig = Figure(figsize=(8.0, 1.0 + 0.42 * n))
+    fig = _figure((8.0, 1.0 + 0.42 * n))
     ax = fig.add_subplot()
     ys = list(range(len(rows)))[::-1]
     for y, row in zip(ys, rows):
@@ -82,7 +93,7 @@ def task_success_plot(
     series: dict[str, Sequence[RatePoint]], task_labels: Sequence[str], title: str = ""
 ) -> bytes:
     """Success per task for each arm, with Wilson intervals; x positions are task indices into `task_labels`."""
-    fig = Figure(figsize=(max(4.5, 0.7 * len(task_labels) + 2.0), 3.2))
+    fig = _figure((max(4.5, 0.7 * len(task_labels) + 2.0), 3.2))
     ax = fig.add_subplot()
     arms = list(series)
     width = 0.18
@@ -108,7 +119,7 @@ def robustness_plot(
     series: dict[str, Sequence[RatePoint]], differences: Sequence[ForestRow], severities: Sequence[int], title: str
 ) -> bytes:
     """Success per arm against severity (Wilson bands), and the paired difference with its interval below."""
-    fig = Figure(figsize=(6.5, 5.0))
+    fig = _figure((6.5, 5.0))
     top, bottom = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 2]})
     for arm, pts in series.items():
         color = ARM_COLORS.get(arm, "black")
@@ -134,7 +145,7 @@ def robustness_plot(
 
 def guard_cost_plot(labels: Sequence[str], interventions: Sequence[float], extra_queries: Sequence[float]) -> bytes:
     """Mean guard interventions and extra backbone queries per guarded episode, per condition."""
-    fig = Figure(figsize=(max(4.5, 1.0 + 0.9 * len(labels)), 3.0))
+    fig = _figure((max(4.5, 1.0 + 0.9 * len(labels)), 3.0))
     ax = fig.add_subplot()
     xs = range(len(labels))
     ax.bar([x - 0.2 for x in xs], interventions, width=0.4, color=ARM_COLORS["guarded"], label="interventions")
