@@ -8,9 +8,12 @@
 # The policy: LeRobot ACT from scratch (no pretrained weights can be downloaded here), 64x64 frames of both cameras,
 # dim_model 256 / feed-forward 1024 (19M parameters, 11M of them the ResNet-18), chunk 20, 10 actions executed per
 # query, learning rate 1e-4 (LeRobot's ACT default, 1e-5, is meant for fine-tuning a pretrained ResNet).
-# CPU cost on this 2-core machine: about 0.4 s a training step idle (2 threads); 1.0 s a step with one thread while
-# other jobs ran, so STEPS=4000 is 30-70 min. Collection renders both cameras at every step (what a dataset needs).
+# CPU cost per training step depends on the machine: 0.4 s (2 threads, idle) on the 2-core machine the recipe was
+# written on, 1.83 s (2 threads, idle) / 2.05 s (1 thread) / 2.4 s (1 thread, an evaluation on the other core) on a
+# slower 2-core one (where env.step with both cameras takes 800 ms), so STEPS=4000 is 30 min to 2.5 h. Collection
+# renders both cameras at every step (what a dataset needs): 30 demonstrations took 24 min with 2 workers there.
 # Under a loaded machine set THREADS=1: two OpenMP threads that lose their cores to other processes were 10x slower.
+# Re-running the script picks up where it stopped: demos resume, training resumes from its last checkpoint.
 # Checkpoints stay out of git: this script reproduces them.
 #
 # Evaluation (each stage skipped when done, resumable): clean success on official init states EVAL_INITS (the
@@ -32,13 +35,25 @@ if [ ! -f "$OUT/demos/meta/info.json" ]; then
   "$H/rcrm-harness" demos --suite "$SUITE" --tasks "$TASK" --init "fresh:$DEMOS" --resize "$SIZE" --out "$OUT/demos" \
     $( [ -d "$OUT/demos.run" ] && echo --resume )
 fi
-if [ ! -f "$MODEL/model.safetensors" ]; then
-  OMP_NUM_THREADS="$THREADS" MKL_NUM_THREADS="$THREADS" /usr/bin/time -v "$H/lerobot-train" --dataset.repo_id="rcrm-harness/${SUITE}-t${TASK}" --dataset.root="$OUT/demos" \
-    --policy.type=act --policy.device=cpu --policy.push_to_hub=false --policy.pretrained_backbone_weights=null \
-    --policy.chunk_size="$CHUNK" --policy.n_action_steps="$EXECUTE" --policy.dim_model=256 \
-    --policy.dim_feedforward=1024 --policy.optimizer_lr=1e-4 --policy.optimizer_lr_backbone=1e-4 \
-    --steps="$STEPS" --batch_size=16 --save_freq=1000 --log_freq=100 --num_workers=1 --wandb.enable=false --eval_freq=0 \
-    --output_dir="$OUT/train" 2> >(tee "$OUT/train.log" >&2)
+# Training resumes from its last checkpoint (saved every 1000 steps) when it was stopped, or when STEPS is raised
+# past the checkpoint's step: a session that ends mid-training loses at most 1000 steps, and nothing downstream
+# runs on a checkpoint short of STEPS.
+LAST_STEP=$(sed -n 's/.*"step": *\([0-9]*\).*/\1/p' "$OUT/train/checkpoints/last/training_state/training_step.json" 2>/dev/null || true)
+if [ "${LAST_STEP:-0}" -lt "$STEPS" ]; then
+  if [ -n "$LAST_STEP" ]; then  # lerobot-train's own resume: weights, optimizer, scheduler and data-loader step
+    TRAIN=(--config_path="$OUT/train/checkpoints/last/pretrained_model/train_config.json" --resume=true)
+  else
+    # Stopped before its first checkpoint: nothing to resume, and lerobot-train refuses an existing --output_dir.
+    [ -d "$OUT/train" ] && { echo "recipe: $OUT/train holds no checkpoint; training starts again" >&2; rm -rf "$OUT/train"; }
+    TRAIN=(--dataset.repo_id="rcrm-harness/${SUITE}-t${TASK}" --dataset.root="$OUT/demos"
+      --policy.type=act --policy.device=cpu --policy.push_to_hub=false --policy.pretrained_backbone_weights=null
+      --policy.chunk_size="$CHUNK" --policy.n_action_steps="$EXECUTE" --policy.dim_model=256
+      --policy.dim_feedforward=1024 --policy.optimizer_lr=1e-4 --policy.optimizer_lr_backbone=1e-4
+      --batch_size=16 --save_freq=1000 --log_freq=100 --num_workers=1 --wandb.enable=false --eval_freq=0
+      --output_dir="$OUT/train")
+  fi
+  OMP_NUM_THREADS="$THREADS" MKL_NUM_THREADS="$THREADS" /usr/bin/time -v "$H/lerobot-train" "${TRAIN[@]}" \
+    --steps="$STEPS" 2> >(tee -a "$OUT/train.log" >&2)
 fi
 POLICY=(--backbone lerobot --backbone-opt "path=$MODEL" --backbone-opt "resize=$SIZE")
 [ -f "$OUT/calibration.json" ] || "$H/rcrm-harness" calibrate --suite "$SUITE" --tasks "$TASK" "${POLICY[@]}" \
