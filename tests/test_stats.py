@@ -296,6 +296,24 @@ def test_the_interval_shown_covers_with_two_pairs_a_task():
     assert shown_interval(boot, score, 12, smallest_task=10)["method"] == "BCa bootstrap"
 
 
+def test_summarize_passes_the_smallest_task_to_the_interval_rule():
+    """The rule above, through `summarize` on records: 10 tasks x 2 inits with 12 pairs won is shown Tango's interval
+    (a task holds 2 pairs); the same effect on 10 inits a task is shown the BCa bootstrap."""
+    from harness.summary import summarize
+    from tests.report_runs import paired_records
+
+    def shown(inits: range) -> dict:
+        recs = paired_records(np.random.default_rng(7), tasks=range(10), inits=inits, p_unguarded=lambda t: 0.3,
+                              rescue=0.8, harm=0.0)
+        paired = summarize(recs)["conditions"]["none"]["paired"]
+        assert paired["mcnemar"]["discordant"] >= 10
+        return paired["interval"]
+
+    few = shown(range(2))
+    assert few["method"] == "Tango score" and "only 2 pair(s)" in few["reason"]
+    assert shown(range(10))["method"] == "BCa bootstrap"
+
+
 # -- score interval and non-inferiority ---------------------------------------------------------------------------
 #
 # The grid of the gate's operating range: pair counts, and the guarded-only rate r of a world whose unguarded-only
