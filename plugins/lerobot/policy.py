@@ -73,6 +73,11 @@ class LeRobotParams:
                         "demos --resize SIZE` exported them); 0 = the native 256x256")
 
 
+def folder_plan(params: LeRobotParams) -> FolderPlan:
+    """The folder checked against every option that changes what it must provide (one call for each place that asks)."""
+    return inspect_folder(params.path, params.rename, params.chunk_size, params.resize, params.temporal_ensemble)
+
+
 class LeRobotPolicy(Backbone):
     name = "lerobot"
     version = "1.0"
@@ -94,19 +99,18 @@ class LeRobotPolicy(Backbone):
             check_resize(params.resize)
         except ValueError as exc:
             raise UsageError(f"lerobot {exc}") from None
-        inspect_folder(params.path, params.rename, params.chunk_size, params.resize, params.temporal_ensemble)
+        folder_plan(params)
         check_device(params.device)
 
     @classmethod
     def reads(cls, params: LeRobotParams) -> frozenset[str]:
-        plan = inspect_folder(params.path, params.rename, params.chunk_size, params.resize, params.temporal_ensemble)
+        plan = folder_plan(params)
         return (camera_inputs(plan.cameras.values()) | ({"proprio"} if plan.uses_state else set())
                 | ({"instruction"} if plan.reads_instruction else set()))
 
     def __init__(self, params: LeRobotParams) -> None:
         super().__init__(params)
-        self.plan: FolderPlan = inspect_folder(params.path, params.rename, params.chunk_size, params.resize,
-                                               params.temporal_ensemble)
+        self.plan: FolderPlan = folder_plan(params)
         self.step_mode = params.query == "step" or self.plan.n_obs_steps > 1 or self.plan.temporal_ensemble
         self._facts: dict[str, Any] = {}
 
