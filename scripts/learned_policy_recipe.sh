@@ -79,4 +79,5 @@ for f in $FAMILIES; do paired "$OUT/s3/$f" --init "$STRESS_INITS" --stress "$f" 
 for f in ${SWEEP_FAMILIES:-obs-noise visual-patch sim-camera action}; do
   paired "$OUT/sweep/$f" --init "$SWEEP_INITS" --stress "$f" --severity "${SWEEP_SEVERITIES:-1,2,4,5}"
 done
+shopt -s nullglob  # FAMILIES=" " runs no stress stage: its globs then match nothing instead of themselves
 "$H/python" scripts/stress_table.py "$OUT/eval-clean" "$OUT"/s3/* "$OUT"/sweep/*

@@ -39,12 +39,17 @@ def main() -> None:
     ap.add_argument("runs", type=Path, nargs="+")
     ap.add_argument("--title", default="")
     args = ap.parse_args()
+    from harness.report.data import RunDirError
+
+    try:  # every run read before the first line is printed: a wrong path is one line, not half a table
+        loaded = [(run, *load_run(run)) for run in args.runs]
+    except RunDirError as exc:
+        ap.exit(2, f"stress_table: {exc}\n")
     if args.title:
         print(args.title + "\n")
     head, rule = HEADER.split("\n")
     print(f"{head} McNemar p, Holm-adjusted over the run's conditions |\n{rule} --- |")
-    for run in args.runs:
-        summary, records = load_run(run)
+    for run, summary, records in loaded:
         for stress_id, entry in summary["conditions"].items():
             if "mcnemar" not in entry.get("paired", {}):  # an arm still running: no pairs yet
                 continue
