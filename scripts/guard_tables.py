@@ -105,6 +105,8 @@ def main() -> None:
     ap.add_argument("campaign", type=Path)
     ap.add_argument("--figure", type=Path)
     args = ap.parse_args()
+    if not args.campaign.is_dir():  # one line, as for any bad input; not a traceback from iterdir()
+        ap.exit(2, f"guard_tables: {args.campaign} is not a campaign directory\n")
     runs = {p.name: load(p) for p in args.campaign.iterdir() if p.is_dir()}
     runs = {k: v for k, v in runs.items() if v is not None}
 

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # A learned visuomotor policy trained here, from the harness's own demonstrations, then measured with the harness:
-#   demos (scripted expert, fresh placements) -> lerobot-train (ACT from scratch) -> calibrate (fresh placements)
-#   -> paired evaluation on the official init states (which the policy never saw in training).
+#   demos (scripted expert, fresh placements, seed 0) -> lerobot-train (ACT from scratch, a checkpoint every 1000
+#   steps) -> checkpoint selection (clean success of each checkpoint on fresh placements of seed 2) -> calibrate the
+#   guard on the chosen one (fresh placements, seed 1) -> paired evaluation on the official init states. The four
+#   sets of initial scenes are disjoint, so neither the choice nor the calibration flatters the reported rates.
 #
 #   SUITE=spatial TASK=0 SIZE=64 STEPS=4000 scripts/learned_policy_recipe.sh
 #
@@ -16,11 +18,14 @@
 # Re-running the script picks up where it stopped: demos resume, training resumes from its last checkpoint.
 # Checkpoints stay out of git: this script reproduces them.
 #
-# Evaluation (each stage skipped when done, resumable): clean success on official init states EVAL_INITS (the
-# policy never saw them: its demonstrations are fresh placements), every stress family at severity 3 on STRESS_INITS,
-# and severity sweeps of obs-noise, visual-patch, sim-camera and the action preset on SWEEP_INITS; all paired,
-# unguarded vs RCRM-guarded, the guard calibrated on fresh placements of this policy. Tables:
-#   python scripts/stress_table.py $OUT/eval-clean $OUT/s3/* $OUT/sweep/*
+# Checkpoint selection (SELECT_INITS, default fresh:10@2; SELECT_INITS=none takes the last checkpoint, as the
+# recipe did before): the training loss is no guide, since on task 0 it kept falling while success collapsed from
+# 11/20 at step 4000 to 1/20 at 6000 (docs/learned-policy.md). The choice and its table: $OUT/selected.json.
+# Evaluation of the chosen checkpoint STEP, under $OUT/eval/STEP (each stage skipped when done, resumable): clean
+# success on official init states EVAL_INITS (the policy never saw them), every stress family at severity 3 on
+# STRESS_INITS, and severity sweeps of obs-noise, visual-patch, sim-camera and the action preset on SWEEP_INITS; all
+# paired, unguarded vs RCRM-guarded, the guard calibrated on fresh placements of this checkpoint. Tables:
+#   python scripts/stress_table.py $OUT/eval/STEP/clean $OUT/eval/STEP/s3/* $OUT/eval/STEP/sweep/*
 set -euo pipefail
 cd "$(dirname "$0")/.."
 H=.venv/bin
@@ -28,7 +33,7 @@ SUITE="${SUITE:-spatial}"; TASK="${TASK:-0}"; SIZE="${SIZE:-64}"; DEMOS="${DEMOS
 CHUNK="${CHUNK:-20}"; EXECUTE="${EXECUTE:-10}"; EVAL_INITS="${EVAL_INITS:-0-49}"; THREADS="${THREADS:-2}"
 STRESS_INITS="${STRESS_INITS:-0-9}"; SWEEP_INITS="${SWEEP_INITS:-0-4}"; WORKERS="${WORKERS:-2}"
 OUT="${OUT:-results/learned/${SUITE}-t${TASK}-${SIZE}px}"
-MODEL="$OUT/train/checkpoints/last/pretrained_model"
+SELECT_INITS="${SELECT_INITS:-fresh:10@2}"; CALIBRATION_INITS="${CALIBRATION_INITS:-fresh:10@1}"
 export HF_HUB_OFFLINE=1 HF_DATASETS_OFFLINE=1  # everything is local: a hub lookup would fail here anyway
 
 if [ ! -f "$OUT/demos/meta/info.json" ]; then
@@ -55,18 +60,34 @@ if [ "${LAST_STEP:-0}" -lt "$STEPS" ]; then
   OMP_NUM_THREADS="$THREADS" MKL_NUM_THREADS="$THREADS" /usr/bin/time -v "$H/lerobot-train" "${TRAIN[@]}" \
     --steps="$STEPS" 2> >(tee -a "$OUT/train.log" >&2)
 fi
-POLICY=(--backbone lerobot --backbone-opt "path=$MODEL" --backbone-opt "resize=$SIZE")
-[ -f "$OUT/calibration.json" ] || "$H/rcrm-harness" calibrate --suite "$SUITE" --tasks "$TASK" "${POLICY[@]}" \
-  --init fresh:10 --workers "$WORKERS" --no-progress --out "$OUT/calibration.json"
+policy() { POLICY=(--backbone lerobot --backbone-opt "path=$1/pretrained_model" --backbone-opt "resize=$SIZE"); }
+if [ "$SELECT_INITS" = none ]; then
+  CHOSEN=$(cd "$OUT/train/checkpoints/last" && pwd -P)  # last -> NNNNNN: the step names the evaluation folder
+else
+  SELECTION=()
+  for ckpt in "$OUT"/train/checkpoints/[0-9]*; do  # oldest first: the glob sorts the zero-padded steps
+    run="$OUT/select/$(basename "$ckpt")"; SELECTION+=("$run"); policy "$ckpt"
+    [ -f "$run/summary.json" ] || "$H/rcrm-harness" run --suite "$SUITE" --tasks "$TASK" "${POLICY[@]}" \
+      --guard off --stress none --init "$SELECT_INITS" --workers "$WORKERS" --no-progress --out "$run" \
+      $( [ -d "$run" ] && echo --resume )
+  done
+  "$H/python" scripts/select_checkpoint.py "${SELECTION[@]}" --json "$OUT/selected.json"
+  CHOSEN=$("$H/python" -c 'import json, sys; print(json.load(open(sys.argv[1]))["chosen"]["checkpoint"])' \
+    "$OUT/selected.json"); CHOSEN=$(dirname "$CHOSEN")
+fi
+STEP=$(basename "$CHOSEN"); EVAL="$OUT/eval/$STEP"; policy "$CHOSEN"
+echo "recipe: evaluating checkpoint $STEP ($CHOSEN) under $EVAL" >&2
+[ -f "$EVAL/calibration.json" ] || { mkdir -p "$EVAL"; "$H/rcrm-harness" calibrate --suite "$SUITE" --tasks "$TASK" \
+  "${POLICY[@]}" --init "$CALIBRATION_INITS" --workers "$WORKERS" --no-progress --out "$EVAL/calibration.json"; }
 paired() {  # paired() OUT ARGS...: one paired run, resumed when it exists, skipped when its summary exists
   local out=$1; shift
   [ -f "$out/summary.json" ] && return 0
-  "$H/rcrm-harness" --suite "$SUITE" --tasks "$TASK" "${POLICY[@]}" --guard on --calibration "$OUT/calibration.json" \
+  "$H/rcrm-harness" --suite "$SUITE" --tasks "$TASK" "${POLICY[@]}" --guard on --calibration "$EVAL/calibration.json" \
     --workers "$WORKERS" --no-progress --out "$out" $( [ -d "$out" ] && echo --resume ) "$@"
 }
 if [ "${CLEAN:-1}" = 1 ]; then  # CLEAN=0: a second lane of stress runs, beside one that runs the clean stage
-  paired "$OUT/eval-clean" --init "$EVAL_INITS" --stress none
-  "$H/rcrm-harness" check "$OUT/eval-clean" --non-regression || true
+  paired "$EVAL/clean" --init "$EVAL_INITS" --stress none
+  "$H/rcrm-harness" check "$EVAL/clean" --non-regression || true
 fi
 # Every built-in family (`rcrm-harness list`), each in its own run (`--stress a,b` would stack a and b into one
 # condition). The lang-* families do not reach a policy that reads no instruction (ACT): such a run only repeats the
@@ -74,10 +95,10 @@ fi
 FAMILIES="${FAMILIES:-action action-noise action-burst gripper-flip action-bias action-drop action-delay action-scale \
 obs-noise obs-blur obs-brightness obs-fog proprio-noise visual-patch lang-suffix lang-paraphrase lang-blank \
 sim-camera sim-light sim-joints sim-objects}"
-for f in $FAMILIES; do paired "$OUT/s3/$f" --init "$STRESS_INITS" --stress "$f" --severity 3; done
+for f in $FAMILIES; do paired "$EVAL/s3/$f" --init "$STRESS_INITS" --stress "$f" --severity 3; done
 # Severity sweeps (severity 3 is in s3/): SWEEP_SEVERITIES, e.g. 1-5, or 1,5 beside s3/.
 for f in ${SWEEP_FAMILIES:-obs-noise visual-patch sim-camera action}; do
-  paired "$OUT/sweep/$f" --init "$SWEEP_INITS" --stress "$f" --severity "${SWEEP_SEVERITIES:-1,2,4,5}"
+  paired "$EVAL/sweep/$f" --init "$SWEEP_INITS" --stress "$f" --severity "${SWEEP_SEVERITIES:-1,2,4,5}"
 done
 shopt -s nullglob  # FAMILIES=" " runs no stress stage: its globs then match nothing instead of themselves
-"$H/python" scripts/stress_table.py "$OUT/eval-clean" "$OUT"/s3/* "$OUT"/sweep/*
+"$H/python" scripts/stress_table.py "$EVAL/clean" "$EVAL"/s3/* "$EVAL"/sweep/*

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 SCRIPTS = Path(__file__).resolve().parent.parent / "scripts"
 
@@ -17,3 +20,75 @@ def test_stress_table_refuses_a_path_that_is_not_a_run_before_printing_anything(
     assert done.returncode == 2
     assert done.stdout == ""  # no table header ahead of the refusal
     assert done.stderr.strip().splitlines() == [f"stress_table: {missing} is not a run directory (no manifest.json)"]
+
+
+def _checkpoint_run(directory: Path, checkpoint: str, successes: int, *, inits: range = range(10),
+                    episodes: int | None = None, stress_id: str = "none", init_seed: int | None = 2) -> Path:
+    """An unguarded clean run of one checkpoint on fresh placements: its first `successes` episodes succeed."""
+    import dataclasses
+
+    from tests.report_runs import episode, manifest, write_run
+
+    records = [dataclasses.replace(episode(0, i, "unguarded", i < successes, stress_id=stress_id), backbone="lerobot")
+               for i in list(inits)[:episodes]]
+    m = manifest(directory.name, tasks=[0], inits=inits, guard=None, backbone="zero")
+    m["config"]["backbone_opts"] = [["path", f"{checkpoint}/pretrained_model"], ["resize", "64"]]
+    m["config"]["init_source"], m["config"]["init_seed"] = "fresh", init_seed
+    return write_run(directory, records, m)
+
+
+def _select(*runs: Path, json_out: Path | None = None) -> subprocess.CompletedProcess:
+    extra = ["--json", str(json_out)] if json_out else []
+    return subprocess.run([sys.executable, str(SCRIPTS / "select_checkpoint.py"), *map(str, runs), *extra],
+                          capture_output=True, text=True, cwd=SCRIPTS, timeout=120)
+
+
+@pytest.mark.parametrize(("successes", "chosen"), [
+    ((3, 7, 6), "002000"),   # an earlier checkpoint that did strictly better beats the last one
+    ((3, 6, 6), "003000"),   # a tie goes to the later checkpoint: selection leaves "the last" only on evidence
+    ((0, 0, 0), "003000"),   # nothing solved anywhere: the last, as without selection
+    ((5, 1, 2), "001000"),
+])
+def test_select_checkpoint_picks_the_most_clean_successes_ties_to_the_latest(tmp_path, successes, chosen) -> None:
+    runs = [_checkpoint_run(tmp_path / "select" / step, str(tmp_path / "ckpt" / step), k)
+            for step, k in zip(("001000", "002000", "003000"), successes)]
+    done = _select(*runs, json_out=tmp_path / "selected.json")
+    assert done.returncode == 0, done.stderr
+    result = json.loads((tmp_path / "selected.json").read_text())
+    assert result["chosen"]["checkpoint"] == str(tmp_path / "ckpt" / chosen / "pretrained_model")
+    assert [c["successes"] for c in result["candidates"]] == list(successes)
+    assert all(c["episodes"] == 10 for c in result["candidates"])
+    assert done.stdout.splitlines()[-1] == f"chosen: {result['chosen']['checkpoint']}"
+
+
+@pytest.mark.parametrize(("change", "says"), [
+    (dict(inits=range(12)), "was evaluated on other placements"),
+    (dict(init_seed=0), "was evaluated on other placements"),   # seed 0 = the demonstrations' own placements
+    (dict(episodes=7), "has 7 of its 10 unguarded episodes"),
+    (dict(stress_id="obs_noise@3"), "holds stressed episodes (obs_noise@3)"),
+])
+def test_select_checkpoint_refuses_runs_that_do_not_compare_like_with_like(tmp_path, change, says) -> None:
+    good = _checkpoint_run(tmp_path / "select" / "001000", str(tmp_path / "ckpt" / "001000"), 4)
+    odd = _checkpoint_run(tmp_path / "select" / "002000", str(tmp_path / "ckpt" / "002000"), 9, **change)
+    done = _select(good, odd, json_out=tmp_path / "selected.json")
+    assert done.returncode == 2 and done.stdout == ""
+    (line,) = done.stderr.strip().splitlines()
+    assert line.startswith("select_checkpoint: ") and says in line
+    assert not (tmp_path / "selected.json").exists()  # nothing written on a refusal
+
+
+def test_select_checkpoint_refuses_a_path_that_is_not_a_run_and_the_same_checkpoint_twice(tmp_path) -> None:
+    good = _checkpoint_run(tmp_path / "select" / "001000", str(tmp_path / "ckpt" / "001000"), 4)
+    done = _select(good, tmp_path / "select" / "*")
+    assert done.returncode == 2 and "is not a run directory (no manifest.json)" in done.stderr
+    again = _checkpoint_run(tmp_path / "select" / "again", str(tmp_path / "ckpt" / "001000"), 4)
+    done = _select(good, again)
+    assert done.returncode == 2 and "two runs evaluate the same checkpoint" in done.stderr
+
+
+def test_guard_tables_refuses_a_campaign_that_is_not_a_directory(tmp_path: Path) -> None:
+    missing = tmp_path / "final"
+    done = subprocess.run([sys.executable, str(SCRIPTS / "guard_tables.py"), str(missing)],
+                          capture_output=True, text=True, cwd=SCRIPTS, timeout=120)
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr.strip().splitlines() == [f"guard_tables: {missing} is not a campaign directory"]
