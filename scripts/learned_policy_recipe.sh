@@ -34,6 +34,9 @@ CHUNK="${CHUNK:-20}"; EXECUTE="${EXECUTE:-10}"; EVAL_INITS="${EVAL_INITS:-0-49}"
 STRESS_INITS="${STRESS_INITS:-0-9}"; SWEEP_INITS="${SWEEP_INITS:-0-4}"; WORKERS="${WORKERS:-2}"
 OUT="${OUT:-results/learned/${SUITE}-t${TASK}-${SIZE}px}"
 SELECT_INITS="${SELECT_INITS:-fresh:10@2}"; CALIBRATION_INITS="${CALIBRATION_INITS:-fresh:10@1}"
+# MAX_STEPS=N shortens every episode after training (a departure from the protocol that each manifest records): for
+# checking the recipe's wiring (tests/test_scripts.py), never for a number.
+HORIZON=(); [ -n "${MAX_STEPS:-}" ] && HORIZON=(--max-steps "$MAX_STEPS")
 export HF_HUB_OFFLINE=1 HF_DATASETS_OFFLINE=1  # everything is local: a hub lookup would fail here anyway
 
 if [ ! -f "$OUT/demos/meta/info.json" ]; then
@@ -69,7 +72,7 @@ else
     run="$OUT/select/$(basename "$ckpt")"; SELECTION+=("$run"); policy "$ckpt"
     [ -f "$run/summary.json" ] || "$H/rcrm-harness" run --suite "$SUITE" --tasks "$TASK" "${POLICY[@]}" \
       --guard off --stress none --init "$SELECT_INITS" --workers "$WORKERS" --no-progress --out "$run" \
-      $( [ -d "$run" ] && echo --resume )
+      "${HORIZON[@]}" $( [ -d "$run" ] && echo --resume )
   done
   "$H/python" scripts/select_checkpoint.py "${SELECTION[@]}" --json "$OUT/selected.json"
   CHOSEN=$("$H/python" -c 'import json, sys; print(json.load(open(sys.argv[1]))["chosen"]["checkpoint"])' \
@@ -78,12 +81,13 @@ fi
 STEP=$(basename "$CHOSEN"); EVAL="$OUT/eval/$STEP"; policy "$CHOSEN"
 echo "recipe: evaluating checkpoint $STEP ($CHOSEN) under $EVAL" >&2
 [ -f "$EVAL/calibration.json" ] || { mkdir -p "$EVAL"; "$H/rcrm-harness" calibrate --suite "$SUITE" --tasks "$TASK" \
-  "${POLICY[@]}" --init "$CALIBRATION_INITS" --workers "$WORKERS" --no-progress --out "$EVAL/calibration.json"; }
+  "${POLICY[@]}" --init "$CALIBRATION_INITS" --workers "$WORKERS" --no-progress --out "$EVAL/calibration.json" \
+  "${HORIZON[@]}"; }
 paired() {  # paired() OUT ARGS...: one paired run, resumed when it exists, skipped when its summary exists
   local out=$1; shift
   [ -f "$out/summary.json" ] && return 0
   "$H/rcrm-harness" --suite "$SUITE" --tasks "$TASK" "${POLICY[@]}" --guard on --calibration "$EVAL/calibration.json" \
-    --workers "$WORKERS" --no-progress --out "$out" $( [ -d "$out" ] && echo --resume ) "$@"
+    --workers "$WORKERS" --no-progress --out "$out" "${HORIZON[@]}" $( [ -d "$out" ] && echo --resume ) "$@"
 }
 if [ "${CLEAN:-1}" = 1 ]; then  # CLEAN=0: a second lane of stress runs, beside one that runs the clean stage
   paired "$EVAL/clean" --init "$EVAL_INITS" --stress none

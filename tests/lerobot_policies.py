@@ -27,8 +27,9 @@ def save_policy(folder: Path, kind: str, size: int = 256, **overrides) -> Path:
     outputs = {"action": PolicyFeature(type=FeatureType.ACTION, shape=(7,))}
     common = dict(input_features=inputs, output_features=outputs, pretrained_backbone_weights=None, device="cpu")
     if kind == "act":
-        config = ACTConfig(**common, dim_model=32, n_heads=2, dim_feedforward=64, n_encoder_layers=1,
-                           n_decoder_layers=1, chunk_size=20, n_action_steps=20, use_vae=False, **overrides)
+        config = ACTConfig(**{**common, **dict(dim_model=32, n_heads=2, dim_feedforward=64, n_encoder_layers=1,
+                                               n_decoder_layers=1, chunk_size=20, n_action_steps=20, use_vae=False),
+                              **overrides})
     else:
         config = DiffusionConfig(**common, horizon=16, n_action_steps=8, down_dims=(16, 32), num_inference_steps=4,
                                  crop_shape=(84, 84), spatial_softmax_num_keypoints=8, **overrides)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -92,3 +93,43 @@ def test_guard_tables_refuses_a_campaign_that_is_not_a_directory(tmp_path: Path)
                           capture_output=True, text=True, cwd=SCRIPTS, timeout=120)
     assert done.returncode == 2 and done.stdout == ""
     assert done.stderr.strip().splitlines() == [f"guard_tables: {missing} is not a campaign directory"]
+
+
+def test_recipe_selects_a_checkpoint_then_calibrates_and_evaluates_that_one(tmp_path: Path) -> None:
+    """The recipe's stages after training, on two small random ACT policies saved as lerobot-train saves
+    checkpoints, with 25-step episodes (MAX_STEPS: the wiring, not a number)."""
+    from tests.lerobot_policies import save_policy
+
+    out = tmp_path / "learned"
+    (out / "demos" / "meta").mkdir(parents=True)
+    (out / "demos" / "meta" / "info.json").write_text("{}")  # the demos stage is done
+    checkpoints = out / "train" / "checkpoints"
+    for step in ("001000", "002000"):
+        # One action a query: the guard's calibration needs 20 clean chunks, which 25-step episodes then give.
+        save_policy(checkpoints / step / "pretrained_model", "act", size=64, n_action_steps=1)
+    (checkpoints / "002000" / "training_state").mkdir()
+    (checkpoints / "002000" / "training_state" / "training_step.json").write_text('{"step": 2000}')
+    (checkpoints / "last").symlink_to("002000")  # as lerobot-train links it
+    env = dict(os.environ, OUT=str(out), TASK="0", SIZE="64", STEPS="2000", SELECT_INITS="fresh:1@2",
+               CALIBRATION_INITS="fresh:1@1", EVAL_INITS="0", FAMILIES=" ", SWEEP_FAMILIES=" ", WORKERS="0",
+               MAX_STEPS="25")
+    done = subprocess.run(["bash", str(SCRIPTS / "learned_policy_recipe.sh")], capture_output=True, text=True,
+                          env=env, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+
+    def config(run: Path) -> dict:
+        return json.loads((run / "manifest.json").read_text())["config"]
+
+    for step in ("001000", "002000"):  # every saved checkpoint, on the validation placements, unguarded
+        c = config(out / "select" / step)
+        assert dict(c["backbone_opts"])["path"] == f"{checkpoints / step}/pretrained_model"
+        assert (c["init_source"], c["init_seed"], c["inits"], c["guard"]) == ("fresh", 2, [0], None)
+    chosen = json.loads((out / "selected.json").read_text())["chosen"]
+    assert chosen["checkpoint"] == f"{checkpoints / '002000'}/pretrained_model"  # 0/1 each: the latest
+    assert "recipe: evaluating checkpoint 002000" in done.stderr
+    calibration = json.loads((out / "eval" / "002000" / "calibration.json").read_text())
+    assert "fresh:1@1" in calibration["command"]  # calibrated on its own placements, not the validation ones
+    clean = config(out / "eval" / "002000" / "clean")
+    assert dict(clean["backbone_opts"])["path"] == chosen["checkpoint"]
+    assert clean["calibration"] == str(out / "eval" / "002000" / "calibration.json")
+    assert (clean["init_source"], clean["inits"], clean["guard"]) == ("official", [0], "rcrm")
