@@ -107,9 +107,11 @@ def test_recipe_selects_a_checkpoint_then_calibrates_and_evaluates_that_one(tmp_
     for step in ("001000", "002000"):
         # One action a query: the guard's calibration needs 20 clean chunks, which 25-step episodes then give.
         save_policy(checkpoints / step / "pretrained_model", "act", size=64, n_action_steps=1)
-    (checkpoints / "002000" / "training_state").mkdir()
-    (checkpoints / "002000" / "training_state" / "training_step.json").write_text('{"step": 2000}')
-    (checkpoints / "last").symlink_to("002000")  # as lerobot-train links it
+    # lerobot-train links `last` to the newest checkpoint; here it names the other one, so that a recipe evaluating
+    # `last` instead of the selection's choice (ties go to the latest, 002000) would show.
+    (checkpoints / "001000" / "training_state").mkdir()
+    (checkpoints / "001000" / "training_state" / "training_step.json").write_text('{"step": 2000}')
+    (checkpoints / "last").symlink_to("001000")
     env = dict(os.environ, OUT=str(out), TASK="0", SIZE="64", STEPS="2000", SELECT_INITS="fresh:1@2",
                CALIBRATION_INITS="fresh:1@1", EVAL_INITS="0", FAMILIES=" ", SWEEP_FAMILIES=" ", WORKERS="0",
                MAX_STEPS="25")
