@@ -20,12 +20,13 @@
 #
 # Checkpoint selection (SELECT_INITS, default fresh:10@2; SELECT_INITS=none takes the last checkpoint, as the
 # recipe did before): the training loss is no guide, since on task 0 it kept falling while success collapsed from
-# 11/20 at step 4000 to 1/20 at 6000 (docs/learned-policy.md). The choice and its table: $OUT/selected.json.
-# Evaluation of the chosen checkpoint STEP, under $OUT/eval/STEP (each stage skipped when done, resumable): clean
+# 11/20 at step 4000 to 1/20 at 6000 (docs/learned-policy.md). The runs and the choice: $OUT/select/fresh_10_2/.
+# Evaluation of the chosen checkpoint STEP, under $OUT/eval/STEP-cal_fresh_10_1 (the calibration's placements name the
+# folder: every run in it uses that calibration; each stage skipped when done, resumable): clean
 # success on official init states EVAL_INITS (the policy never saw them), every stress family at severity 3 on
 # STRESS_INITS, and severity sweeps of obs-noise, visual-patch, sim-camera and the action preset on SWEEP_INITS; all
 # paired, unguarded vs RCRM-guarded, the guard calibrated on fresh placements of this checkpoint. Tables:
-#   python scripts/stress_table.py $OUT/eval/STEP/clean $OUT/eval/STEP/s3/* $OUT/eval/STEP/sweep/*
+#   E=$OUT/eval/STEP-cal_fresh_10_1; python scripts/stress_table.py $E/clean $E/s3/* $E/sweep/*
 set -euo pipefail
 cd "$(dirname "$0")/.."
 H=.venv/bin
@@ -37,6 +38,7 @@ SELECT_INITS="${SELECT_INITS:-fresh:10@2}"; CALIBRATION_INITS="${CALIBRATION_INI
 # MAX_STEPS=N shortens every episode after training (a departure from the protocol that each manifest records): for
 # checking the recipe's wiring (tests/test_scripts.py), never for a number.
 HORIZON=(); [ -n "${MAX_STEPS:-}" ] && HORIZON=(--max-steps "$MAX_STEPS")
+slug() { printf %s "$1" | tr -c 'A-Za-z0-9-' _; }  # fresh:10@2 -> fresh_10_2: a folder per setting, never a stale one
 export HF_HUB_OFFLINE=1 HF_DATASETS_OFFLINE=1  # everything is local: a hub lookup would fail here anyway
 
 if [ ! -f "$OUT/demos/meta/info.json" ]; then
@@ -64,32 +66,37 @@ if [ "${LAST_STEP:-0}" -lt "$STEPS" ]; then
     --steps="$STEPS" 2> >(tee -a "$OUT/train.log" >&2)
 fi
 policy() { POLICY=(--backbone lerobot --backbone-opt "path=$1/pretrained_model" --backbone-opt "resize=$SIZE"); }
-if [ "$SELECT_INITS" = none ]; then
-  CHOSEN=$(cd "$OUT/train/checkpoints/last" && pwd -P)  # last -> NNNNNN: the step names the evaluation folder
+if [ "$SELECT_INITS" = none ]; then  # last -> NNNNNN, named as the selection names it (one path per checkpoint)
+  CHOSEN="$OUT/train/checkpoints/$(basename "$(cd "$OUT/train/checkpoints/last" && pwd -P)")"
 else
-  SELECTION=()
+  SELECT="$OUT/select/$(slug "$SELECT_INITS")${MAX_STEPS:+-h$MAX_STEPS}"; SELECTION=()
   for ckpt in "$OUT"/train/checkpoints/[0-9]*; do  # oldest first: the glob sorts the zero-padded steps
-    run="$OUT/select/$(basename "$ckpt")"; SELECTION+=("$run"); policy "$ckpt"
+    [ $((10#$(basename "$ckpt"))) -le "$STEPS" ] || continue  # STEPS lowered: none past it
+    run="$SELECT/$(basename "$ckpt")"; SELECTION+=("$run"); policy "$ckpt"
     [ -f "$run/summary.json" ] || "$H/rcrm-harness" run --suite "$SUITE" --tasks "$TASK" "${POLICY[@]}" \
       --guard off --stress none --init "$SELECT_INITS" --workers "$WORKERS" --no-progress --out "$run" \
       "${HORIZON[@]}" $( [ -d "$run" ] && echo --resume )
   done
-  "$H/python" scripts/select_checkpoint.py "${SELECTION[@]}" --json "$OUT/selected.json"
+  "$H/python" scripts/select_checkpoint.py "${SELECTION[@]}" --json "$SELECT/selected.json"
   CHOSEN=$("$H/python" -c 'import json, sys; print(json.load(open(sys.argv[1]))["chosen"]["checkpoint"])' \
-    "$OUT/selected.json"); CHOSEN=$(dirname "$CHOSEN")
+    "$SELECT/selected.json"); CHOSEN=$(dirname "$CHOSEN")
 fi
-STEP=$(basename "$CHOSEN"); EVAL="$OUT/eval/$STEP"; policy "$CHOSEN"
+STEP=$(basename "$CHOSEN"); EVAL="$OUT/eval/$STEP-cal_$(slug "$CALIBRATION_INITS")${MAX_STEPS:+-h$MAX_STEPS}"
+policy "$CHOSEN"
 echo "recipe: evaluating checkpoint $STEP ($CHOSEN) under $EVAL" >&2
+# Every run under $EVAL uses this calibration: a changed CALIBRATION_INITS or horizon gets a folder of its own.
 [ -f "$EVAL/calibration.json" ] || { mkdir -p "$EVAL"; "$H/rcrm-harness" calibrate --suite "$SUITE" --tasks "$TASK" \
   "${POLICY[@]}" --init "$CALIBRATION_INITS" --workers "$WORKERS" --no-progress --out "$EVAL/calibration.json" \
-  "${HORIZON[@]}"; }
+  "${HORIZON[@]}" $( [ -d "$EVAL/calibration.run" ] && echo --resume ); }
 paired() {  # paired() OUT ARGS...: one paired run, resumed when it exists, skipped when its summary exists
   local out=$1; shift
   [ -f "$out/summary.json" ] && return 0
   "$H/rcrm-harness" --suite "$SUITE" --tasks "$TASK" "${POLICY[@]}" --guard on --calibration "$EVAL/calibration.json" \
     --workers "$WORKERS" --no-progress --out "$out" "${HORIZON[@]}" $( [ -d "$out" ] && echo --resume ) "$@"
 }
-if [ "${CLEAN:-1}" = 1 ]; then  # CLEAN=0: a second lane of stress runs, beside one that runs the clean stage
+# CLEAN=0: a second lane of stress runs beside one that runs the clean stage; start it once $EVAL/calibration.json
+# exists, so that the two lanes never resume the same selection or calibration run at once.
+if [ "${CLEAN:-1}" = 1 ]; then
   paired "$EVAL/clean" --init "$EVAL_INITS" --stress none
   "$H/rcrm-harness" check "$EVAL/clean" --non-regression || true
 fi

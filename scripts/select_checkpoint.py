@@ -11,8 +11,10 @@ So selection departs from the usual "take the last checkpoint" only where the va
 
 The validation placements must be disjoint from everything the evaluation later reports on, or the reported rate is
 flattered by the choice: scripts/learned_policy_recipe.sh uses fresh:10@2 (demonstrations are fresh:N@0, the guard's
-calibration fresh:10@1, the evaluation the official init states). Every run must cover the same placements, be
-complete and clean (`--stress none`); anything else is refused in one line, before anything is written.
+calibration fresh:10@1, the evaluation the official init states). Every run must cover the same placements with the
+same horizon, backbone and options other than the checkpoint, be complete and clean (`--stress none`); anything else
+is refused in one line, before anything is written. Episodes that ended in an error count as failures (the harness's
+rule) and are shown in their own column.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ class Candidate:
     checkpoint: str
     successes: int
     episodes: int
+    errors: int  # episodes that ended in an exception, a NaN action or a time-out: counted as failures, and shown
     wilson: tuple[float, float]
 
 
@@ -38,14 +41,18 @@ class SelectionError(ValueError):
     pass
 
 
-def placements(manifest: dict[str, Any]) -> tuple[Any, ...]:
-    """What a run was evaluated on: two runs are comparable only when this is equal."""
+def setting(manifest: dict[str, Any]) -> dict[str, Any]:
+    """Everything but the checkpoint: two runs are comparable only when this is equal (the placements, the horizon,
+    the backbone and its other options, e.g. the resize)."""
     c = manifest.get("config", {})
-    return (c.get("suite"), tuple(c.get("tasks", ())), tuple(c.get("inits", ())), c.get("init_source"),
-            c.get("init_seed"), c.get("seed"), c.get("max_steps"))
+    opts = {k: v for k, v in dict(c.get("backbone_opts", ())).items() if k != "path"}
+    return {"suite": c.get("suite"), "tasks": list(c.get("tasks", ())), "inits": list(c.get("inits", ())),
+            "init_source": c.get("init_source"), "init_seed": c.get("init_seed"), "seed": c.get("seed"),
+            "max_steps": c.get("max_steps"), "backbone": c.get("backbone"), "backbone_opts": opts,
+            "guard": c.get("guard")}
 
 
-def candidate(run: Path) -> tuple[Candidate, tuple[Any, ...]]:
+def candidate(run: Path) -> tuple[Candidate, dict[str, Any]]:
     from harness.report.data import load_run
     from harness.stats import wilson
 
@@ -54,7 +61,7 @@ def candidate(run: Path) -> tuple[Candidate, tuple[Any, ...]]:
     path = dict(config.get("backbone_opts", ())).get("path")
     if not path:
         raise SelectionError(f"{run}: its backbone has no path option, so it names no checkpoint")
-    stressed = sorted({r.stress_id for r in data.records} - {"none"})
+    stressed = sorted(({r.stress_id for r in data.records} | set(data.manifest.get("stress", {}))) - {"none"})
     if stressed:
         raise SelectionError(f"{run} holds stressed episodes ({', '.join(stressed)}): select on a clean run "
                              f"(--stress none)")
@@ -64,19 +71,23 @@ def candidate(run: Path) -> tuple[Candidate, tuple[Any, ...]]:
         raise SelectionError(f"{run} has {len(episodes)} of its {planned} unguarded episodes (still running, or "
                              f"stopped: finish it with --resume)")
     successes = sum(bool(r.success) for r in episodes)
+    errors = sum(r.error is not None for r in episodes)
     rate = wilson(successes, len(episodes))
-    return Candidate(str(run), path, successes, len(episodes), (rate.low, rate.high)), placements(data.manifest)
+    return (Candidate(str(run), path, successes, len(episodes), errors, (rate.low, rate.high)),
+            setting(data.manifest))
 
 
 def select(runs: list[Path]) -> tuple[Candidate, list[Candidate]]:
     found = [candidate(r) for r in runs]
     first = found[0][1]
     for (c, where), run in zip(found, runs):
-        if where != first:
-            raise SelectionError(f"{run} was evaluated on other placements than {runs[0]} "
-                                 f"({where} vs {first}): selection compares like with like")
+        differs = {k: (v, first[k]) for k, v in where.items() if v != first[k]}
+        if differs:
+            said = "; ".join(f"{k} {a!r} vs {b!r}" for k, (a, b) in differs.items())
+            raise SelectionError(f"{run} was evaluated otherwise than {runs[0]} ({said}): selection compares like "
+                                 f"with like")
     checkpoints = [c.checkpoint for c, _ in found]
-    if len(set(checkpoints)) < len(checkpoints):
+    if len({Path(p).resolve() for p in checkpoints}) < len(checkpoints):
         raise SelectionError("two runs evaluate the same checkpoint: " + ", ".join(checkpoints))
     candidates = [c for c, _ in found]
     best = max(c.successes for c in candidates)
@@ -95,11 +106,11 @@ def main() -> None:
         chosen, candidates = select(args.runs)
     except (RunDirError, SelectionError) as exc:
         ap.exit(2, f"select_checkpoint: {exc}\n")
-    print("| checkpoint | clean successes | Wilson 95% |\n| --- | --- | --- |")
+    print("| checkpoint | clean successes | Wilson 95% | episodes ended by an error |\n| --- | --- | --- | --- |")
     for c in candidates:
         mark = " **(chosen)**" if c is chosen else ""
         print(f"| {c.checkpoint}{mark} | {c.successes}/{c.episodes} | "
-              f"[{100 * c.wilson[0]:.0f}, {100 * c.wilson[1]:.0f}] |")
+              f"[{100 * c.wilson[0]:.0f}, {100 * c.wilson[1]:.0f}] | {c.errors} |")
     print(f"\nchosen: {chosen.checkpoint}")
     if args.json:
         args.json.write_text(json.dumps({"chosen": asdict(chosen), "candidates": [asdict(c) for c in candidates],

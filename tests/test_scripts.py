@@ -24,17 +24,24 @@ def test_stress_table_refuses_a_path_that_is_not_a_run_before_printing_anything(
 
 
 def _checkpoint_run(directory: Path, checkpoint: str, successes: int, *, inits: range = range(10),
-                    episodes: int | None = None, stress_id: str = "none", init_seed: int | None = 2) -> Path:
-    """An unguarded clean run of one checkpoint on fresh placements: its first `successes` episodes succeed."""
+                    episodes: int | None = None, stress_id: str = "none", init_seed: int | None = 2,
+                    max_steps: int | None = None, resize: str = "64", errors: int = 0) -> Path:
+    """An unguarded clean run of one checkpoint on fresh placements: its first `successes` episodes succeed, and its
+    last `errors` episodes end in an exception."""
     import dataclasses
 
     from tests.report_runs import episode, manifest, write_run
 
     records = [dataclasses.replace(episode(0, i, "unguarded", i < successes, stress_id=stress_id), backbone="lerobot")
                for i in list(inits)[:episodes]]
+    for k in range(len(records) - errors, len(records)):
+        records[k] = dataclasses.replace(records[k], success=False,
+                                         error={"type": "RuntimeError", "message": "the policy raised",
+                                                "phase": "policy", "where": "act"})
     m = manifest(directory.name, tasks=[0], inits=inits, guard=None, backbone="zero")
-    m["config"]["backbone_opts"] = [["path", f"{checkpoint}/pretrained_model"], ["resize", "64"]]
+    m["config"]["backbone_opts"] = [["path", f"{checkpoint}/pretrained_model"], ["resize", resize]]
     m["config"]["init_source"], m["config"]["init_seed"] = "fresh", init_seed
+    m["config"]["max_steps"] = max_steps
     return write_run(directory, records, m)
 
 
@@ -51,22 +58,25 @@ def _select(*runs: Path, json_out: Path | None = None) -> subprocess.CompletedPr
     ((5, 1, 2), "001000"),
 ])
 def test_select_checkpoint_picks_the_most_clean_successes_ties_to_the_latest(tmp_path, successes, chosen) -> None:
-    runs = [_checkpoint_run(tmp_path / "select" / step, str(tmp_path / "ckpt" / step), k)
-            for step, k in zip(("001000", "002000", "003000"), successes)]
+    runs = [_checkpoint_run(tmp_path / "select" / step, str(tmp_path / "ckpt" / step), k, errors=e)
+            for step, k, e in zip(("001000", "002000", "003000"), successes, (0, 2, 0))]
     done = _select(*runs, json_out=tmp_path / "selected.json")
     assert done.returncode == 0, done.stderr
     result = json.loads((tmp_path / "selected.json").read_text())
     assert result["chosen"]["checkpoint"] == str(tmp_path / "ckpt" / chosen / "pretrained_model")
     assert [c["successes"] for c in result["candidates"]] == list(successes)
     assert all(c["episodes"] == 10 for c in result["candidates"])
+    assert [c["errors"] for c in result["candidates"]] == [0, 2, 0]  # shown, and counted as the failures they are
     assert done.stdout.splitlines()[-1] == f"chosen: {result['chosen']['checkpoint']}"
 
 
 @pytest.mark.parametrize(("change", "says"), [
-    (dict(inits=range(12)), "was evaluated on other placements"),
-    (dict(init_seed=0), "was evaluated on other placements"),   # seed 0 = the demonstrations' own placements
+    (dict(inits=range(12)), "was evaluated otherwise than"),
+    (dict(init_seed=0), "init_seed 0 vs 2"),   # seed 0 = the demonstrations' own placements
     (dict(episodes=7), "has 7 of its 10 unguarded episodes"),
     (dict(stress_id="obs_noise@3"), "holds stressed episodes (obs_noise@3)"),
+    (dict(max_steps=25), "max_steps 25 vs None"),            # another horizon
+    (dict(resize="128"), "backbone_opts {'resize': '128'} vs {'resize': '64'}"),  # other pixels
 ])
 def test_select_checkpoint_refuses_runs_that_do_not_compare_like_with_like(tmp_path, change, says) -> None:
     good = _checkpoint_run(tmp_path / "select" / "001000", str(tmp_path / "ckpt" / "001000"), 4)
@@ -104,7 +114,7 @@ def test_recipe_selects_a_checkpoint_then_calibrates_and_evaluates_that_one(tmp_
     (out / "demos" / "meta").mkdir(parents=True)
     (out / "demos" / "meta" / "info.json").write_text("{}")  # the demos stage is done
     checkpoints = out / "train" / "checkpoints"
-    for step in ("001000", "002000"):
+    for step in ("001000", "002000", "003000"):  # 003000 lies past STEPS (lowered): never a candidate
         # One action a query: the guard's calibration needs 20 clean chunks, which 25-step episodes then give.
         save_policy(checkpoints / step / "pretrained_model", "act", size=64, n_action_steps=1)
     # lerobot-train links `last` to the newest checkpoint; here it names the other one, so that a recipe evaluating
@@ -122,16 +132,21 @@ def test_recipe_selects_a_checkpoint_then_calibrates_and_evaluates_that_one(tmp_
     def config(run: Path) -> dict:
         return json.loads((run / "manifest.json").read_text())["config"]
 
-    for step in ("001000", "002000"):  # every saved checkpoint, on the validation placements, unguarded
-        c = config(out / "select" / step)
+    select = out / "select" / "fresh_1_2-h25"  # a folder per validation setting: a changed one never reuses runs
+    assert sorted(p.name for p in select.iterdir() if p.is_dir()) == ["001000", "002000"]
+    for step in ("001000", "002000"):  # every saved checkpoint up to STEPS, on the validation placements, unguarded
+        c = config(select / step)
         assert dict(c["backbone_opts"])["path"] == f"{checkpoints / step}/pretrained_model"
-        assert (c["init_source"], c["init_seed"], c["inits"], c["guard"]) == ("fresh", 2, [0], None)
-    chosen = json.loads((out / "selected.json").read_text())["chosen"]
+        assert (c["init_source"], c["init_seed"], c["inits"], c["guard"], c["max_steps"]) == ("fresh", 2, [0], None, 25)
+    chosen = json.loads((select / "selected.json").read_text())["chosen"]
     assert chosen["checkpoint"] == f"{checkpoints / '002000'}/pretrained_model"  # 0/1 each: the latest
-    assert "recipe: evaluating checkpoint 002000" in done.stderr
-    calibration = json.loads((out / "eval" / "002000" / "calibration.json").read_text())
-    assert "fresh:1@1" in calibration["command"]  # calibrated on its own placements, not the validation ones
-    clean = config(out / "eval" / "002000" / "clean")
+    evaluation = out / "eval" / "002000-cal_fresh_1_1-h25"  # every run in it uses that calibration
+    assert f"recipe: evaluating checkpoint 002000 ({checkpoints / '002000'}) under {evaluation}" in done.stderr
+    calibration = json.loads((evaluation / "calibration.json").read_text())
+    # calibrated on its own placements, not the validation ones, with the chosen checkpoint
+    assert (calibration["init_source"], calibration["init_seed"]) == ("fresh", 1)
+    assert calibration["backbone_opts"]["path"] == chosen["checkpoint"]
+    clean = config(evaluation / "clean")
     assert dict(clean["backbone_opts"])["path"] == chosen["checkpoint"]
-    assert clean["calibration"] == str(out / "eval" / "002000" / "calibration.json")
+    assert clean["calibration"] == str(evaluation / "calibration.json")
     assert (clean["init_source"], clean["inits"], clean["guard"]) == ("official", [0], "rcrm")
