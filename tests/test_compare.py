@@ -187,3 +187,28 @@ def test_two_real_runs_with_different_backbones(tmp_path):
     assert "backbone: 'zero' vs 'random'" in result["differs"]
     assert "backbone_opts.chunk_size: None vs '8'" not in result["differs"]  # defaults are not options
     assert result["non_inferiority"]["pairs"] == 2
+
+
+def test_a_run_short_of_its_plan_is_named_unfinished_and_its_unrecorded_digest_is_no_difference(two_backbones,
+                                                                                                 tmp_path):
+    a, b = two_backbones
+    out = tmp_path / "cmp.json"
+    for run in (a, b):  # the same checkpoint, as a finished run records it
+        _edit_manifest(run, lambda m: m["backbone"].update(loaded={"describe": {"checkpoint_digest": "d1"}}))
+    assert run_cli("compare", str(a), str(b), "--json", str(out)).returncode == 0
+    assert json.loads(out.read_text())["unfinished"] == []  # both hold every episode they planned
+    # B still running: 30 of its 250 episodes not written yet, and no digest in its manifest until it ends
+    kept = read_records(b / "records.jsonl")[:-30]
+    write_records_atomic(b / "records.jsonl", kept)
+    _edit_manifest(b, lambda m: m["backbone"].pop("loaded"))
+    proc = run_cli("compare", str(a), str(b), "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(out.read_text())
+    (note,) = result["unfinished"]
+    assert note.startswith(f"{b} holds {len(kept)} of its 250 planned episodes (still running, or stopped")
+    assert f"  unfinished: {note}" in proc.stdout.splitlines()
+    assert not any(d.startswith("checkpoint_digest") for d in result["differs"])
+    # two recorded digests that differ are a difference
+    _edit_manifest(b, lambda m: m["backbone"].update(loaded={"describe": {"checkpoint_digest": "d2"}}))
+    assert run_cli("compare", str(a), str(b), "--json", str(out)).returncode == 0
+    assert "checkpoint_digest: 'd1' vs 'd2'" in json.loads(out.read_text())["differs"]

@@ -12,7 +12,7 @@ import pytest
 from PIL import Image
 
 from harness.cli import main as cli_main
-from harness.records import read_records
+from harness.records import read_records, write_records_atomic
 from harness.report.data import load_run
 from harness.plan import final_records
 from harness.summary import summarize
@@ -295,3 +295,14 @@ def test_report_of_an_unguarded_run_and_of_errors(tmp_path):
     md = (run / "report.md").read_text()
     assert "1 episode(s) ended with an error (BadAction); they count as failures." in md
     assert "| guard | none (unguarded only) |" in md
+
+
+def test_check_says_when_it_judges_a_run_short_of_its_plan(tmp_path):
+    run = _clean_run(tmp_path / "run", harm=0.0, rescue=0.02, seed_rng=2)
+    proc = run_cli("check", str(run), "--non-regression")
+    assert proc.returncode == 0 and "note:" not in proc.stderr
+    records = read_records(run / "records.jsonl")
+    write_records_atomic(run / "records.jsonl", records[:-100])  # a run still writing its last 50 pairs
+    proc = run_cli("check", str(run), "--non-regression")
+    assert f"note: {run} holds {len(records) - 100} of its {len(records)} planned episodes" in proc.stderr
+    assert "(none, 200 pairs;" in proc.stdout  # judged on the pairs written so far

@@ -11,6 +11,7 @@ on stdout, differences in percentage points.
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 from harness.errors import UsageError
@@ -43,6 +44,9 @@ def main(args: argparse.Namespace) -> int:
         run = load_run(args.run, margin=args.margin)
     except RunDirError as exc:
         raise UsageError(str(exc)) from None
+    note = run.unfinished_note(args.run)
+    if note:  # the verdict stands for the pairs written so far: say so, so a gate on a live run is not misread
+        print(f"note: {note}", file=sys.stderr)
     conditions = run.summary["conditions"]
     entry = conditions.get(args.condition)
     if entry is None:

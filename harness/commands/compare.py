@@ -4,7 +4,8 @@ A and B may differ in what is being compared: the backbone (name, version, optio
 (name, version, options, calibration), the harness version. Episodes are paired by pair key (suite, task, init
 state, seed, stress condition); a stress condition pairs only when both runs define it alike (same stressors,
 versions, severities and resolved parameters), so a pair's two episodes faced the same stress realisation. Pairs
-one run has and the other lacks (other tasks, init states, conditions, an unfinished run) are left out and counted.
+one run has and the other lacks (other tasks, init states, conditions, an unfinished run) are left out and counted;
+a run that holds fewer episodes than it planned (still running, or stopped) is named as unfinished.
 
 Everything else in the protocol changes every pair's world (step budget, wait steps, action-bounds policy,
 LIBERO/robosuite/MuJoCo versions). Such a difference is refused with one line that says exactly what differs and
@@ -82,7 +83,9 @@ def main(args: argparse.Namespace) -> int:
     result = compare(a.records, b.records, arm_a, arm_b, plan["conditions"], margin=args.margin,
                      same_backbone=not any(d.startswith(("backbone", "checkpoint_digest")) for d in plan["compared"]))
     result.update({"run_a": name_a, "run_b": name_b, "differs": plan["compared"], "accepted": plan["accepted"],
-                   "left_out_conditions": plan["left_out"]})
+                   "left_out_conditions": plan["left_out"],
+                   "unfinished": [note for run, name in ((a, name_a), (b, name_b))
+                                  if (note := run.unfinished_note(name)) is not None]})
     if result["pairs"] == 0:
         raise UsageError(f"cannot compare {name_a} and {name_b}: every shared pair is in a condition left out "
                          f"({', '.join(plan['left_out'])})")
@@ -158,7 +161,8 @@ def harness_differences(ma: dict[str, Any], mb: dict[str, Any]) -> list[str]:
         return (((m.get("backbone") or {}).get("loaded") or {}).get("describe") or {}).get("checkpoint_digest")
 
     out = [f"harness: {harness(ma)} vs {harness(mb)}"] if harness(ma) != harness(mb) else []
-    if digest(ma) != digest(mb):
+    # A digest lands in the manifest when a run ends: one missing is unknown (the run unfinished), not a difference.
+    if None not in (digest(ma), digest(mb)) and digest(ma) != digest(mb):
         out.append(f"checkpoint_digest: {digest(ma)!r} vs {digest(mb)!r}")
     return out
 
@@ -255,6 +259,8 @@ def text_lines(result: dict[str, Any], pa: dict[str, Any], pb: dict[str, Any], a
         "percentage points (pp), paired by suite, task, init state, seed and stress condition",
         f"  B differs from A in: {'; '.join(result['differs']) or 'nothing recorded (an A/A comparison)'}",
     ]
+    for note in result.get("unfinished", []):
+        lines.append(f"  unfinished: {note}")
     if result["accepted"]:
         lines.append(f"  accepted protocol differences (--accept): {'; '.join(result['accepted'])}")
     if result["left_out_conditions"]:

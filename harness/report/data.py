@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from harness.config import StressCondition
+from harness.config import StressCondition, arms_of
 from harness.plan import final_records
 from harness.records import EpisodeRecord, RecordError, read_records
 from harness.stats import DEFAULT_MARGIN
@@ -33,6 +33,27 @@ class RunData:
     @property
     def protocol(self) -> dict[str, Any]:
         return self.manifest.get("protocol", {})
+
+    @property
+    def planned_episodes(self) -> int | None:
+        """Every episode the run's command planned (conditions x tasks x init states x arms), from its manifest;
+        None for a manifest that does not say."""
+        cfg = self.manifest.get("config") or {}
+        try:
+            per_arm = len(cfg["conditions"]) * len(cfg["tasks"]) * len(cfg["inits"])
+        except (KeyError, TypeError):
+            return None
+        return per_arm * len(arms_of(cfg.get("guard"), cfg.get("only_arm")))
+
+    def unfinished_note(self, name: str | None = None) -> str | None:
+        """One line when the run holds fewer episodes than it planned (still running, or stopped before its end):
+        whatever reads it then judges the episodes written so far. None for a complete run."""
+        planned = self.planned_episodes
+        if planned is None or len(self.records) >= planned:
+            return None
+        return (f"{name or self.directory} holds {len(self.records)} of its {planned} planned episodes (still running, "
+                "or stopped: resume it with --resume): only those are read, and a loaded checkpoint's digest is "
+                "recorded in its manifest when the run ends")
 
 
 class RunDirError(ValueError):
