@@ -297,12 +297,16 @@ def test_report_of_an_unguarded_run_and_of_errors(tmp_path):
     assert "| guard | none (unguarded only) |" in md
 
 
-def test_check_says_when_it_judges_a_run_short_of_its_plan(tmp_path):
+def test_check_and_report_say_when_they_read_a_run_short_of_its_plan(tmp_path):
     run = _clean_run(tmp_path / "run", harm=0.0, rescue=0.02, seed_rng=2)
     proc = run_cli("check", str(run), "--non-regression")
     assert proc.returncode == 0 and "note:" not in proc.stderr
+    assert cli_main(["report", str(run)]) == 0 and "Unfinished:" not in (run / "report.md").read_text()
     records = read_records(run / "records.jsonl")
     write_records_atomic(run / "records.jsonl", records[:-100])  # a run still writing its last 50 pairs
     proc = run_cli("check", str(run), "--non-regression")
     assert f"note: {run} holds {len(records) - 100} of its {len(records)} planned episodes" in proc.stderr
     assert "(none, 200 pairs;" in proc.stdout  # judged on the pairs written so far
+    assert cli_main(["report", str(run)]) == 0
+    unfinished = f"Unfinished: {run.name} holds {len(records) - 100} of its {len(records)} planned episodes"
+    assert unfinished in (run / "report.md").read_text()

@@ -319,6 +319,9 @@ def warnings(run: RunData) -> list[str]:
     if proto.get("official_max_steps") is False:
         out.append(f"max_steps {proto.get('max_steps')} overrides the suite's official budget: these numbers are not "
                    "comparable with published LIBERO results.")
+    unfinished = run.unfinished_note(run.run_id)
+    if unfinished:
+        out.append(f"Unfinished: {unfinished}.")
     errors = [r for r in run.records if r.error]
     if errors:
         kinds = sorted({r.error["type"] for r in errors if r.error})
