@@ -107,7 +107,7 @@ def test_guard_tables_refuses_a_campaign_that_is_not_a_directory(tmp_path: Path)
 
 def test_recipe_selects_a_checkpoint_then_calibrates_and_evaluates_that_one(tmp_path: Path) -> None:
     """The recipe's stages after training, on two small random ACT policies saved as lerobot-train saves
-    checkpoints, with 25-step episodes (MAX_STEPS: the wiring, not a number)."""
+    checkpoints, with 25-step episodes (MAX_STEPS: the wiring, not a number); then again with SELECT_INITS=none."""
     from tests.lerobot_policies import save_policy
 
     out = tmp_path / "learned"
@@ -150,3 +150,13 @@ def test_recipe_selects_a_checkpoint_then_calibrates_and_evaluates_that_one(tmp_
     assert dict(clean["backbone_opts"])["path"] == chosen["checkpoint"]
     assert clean["calibration"] == str(evaluation / "calibration.json")
     assert (clean["init_source"], clean["inits"], clean["guard"]) == ("official", [0], "rcrm")
+    # SELECT_INITS=none: no selection; `last` (001000 here) is evaluated, under the name selection would give it
+    done = subprocess.run(["bash", str(SCRIPTS / "learned_policy_recipe.sh")], capture_output=True, text=True,
+                          env=dict(env, SELECT_INITS="none"), timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert sorted(p.name for p in (out / "select").iterdir()) == ["fresh_1_2-h25"]  # nothing validated
+    evaluation = out / "eval" / "001000-cal_fresh_1_1-h25"
+    assert f"recipe: evaluating checkpoint 001000 ({checkpoints / '001000'}) under {evaluation}" in done.stderr
+    last = f"{checkpoints / '001000'}/pretrained_model"
+    assert json.loads((evaluation / "calibration.json").read_text())["backbone_opts"]["path"] == last
+    assert dict(config(evaluation / "clean")["backbone_opts"])["path"] == last
