@@ -151,19 +151,14 @@ class RunConfig:
 
     @property
     def arms(self) -> tuple[str, ...]:
-        return arms_of(self.guard, self.only_arm)
+        if self.guard is None:
+            return ("unguarded",)
+        return (self.only_arm,) if self.only_arm else ("unguarded", "guarded")
 
     def as_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["conditions"] = [c.to_dict() for c in self.conditions]
         return d
-
-
-def arms_of(guard: str | None, only_arm: str | None) -> tuple[str, ...]:
-    """The arms a run with this guard (and `only_arm`) plays: also how a manifest's config says what it planned."""
-    if guard is None:
-        return ("unguarded",)
-    return (only_arm,) if only_arm else ("unguarded", "guarded")
 
 
 @dataclass

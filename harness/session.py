@@ -125,18 +125,24 @@ def note_resumption(manifest_path: Path, current: dict[str, Any], episodes: int)
 
 def load_resume_config(run_dir: Path) -> tuple[RunConfig, list[str]]:
     """The config a run was started with, from its manifest (for `run --resume DIR` with nothing else)."""
-    from harness.config import StressCondition
-
     path = run_dir / "manifest.json"
     if not path.exists():
         raise UsageError(f"--resume {run_dir}: no manifest.json there")
     data = json.loads(path.read_text())
-    cfg = dict(data["config"])
-    cmd = data.get("command", [])[1:]
     try:
-        conditions = StressCondition.all_from_config(cfg)
+        config = config_from_manifest(data)
     except (ValueError, KeyError, TypeError) as exc:
-        raise UsageError(f"--resume {run_dir}: manifest.json has an unreadable stress condition ({exc})") from None
+        raise UsageError(f"--resume {run_dir}: manifest.json has an unreadable config or stress condition "
+                         f"({exc})") from None
+    return config, data.get("command", [])[1:]
+
+
+def config_from_manifest(manifest: dict[str, Any]) -> RunConfig:
+    """The `RunConfig` a manifest records (ValueError, KeyError or TypeError for one that does not hold a config)."""
+    from harness.config import StressCondition
+
+    cfg = dict(manifest["config"])
+    conditions = StressCondition.all_from_config(cfg)
     cfg.pop("conditions", None)
     cfg.pop("conditions_full", None)  # manifests written before conditions serialised themselves
     cfg.pop("served_at", None)  # a finished run's server addresses mean nothing to its resumption
@@ -144,7 +150,7 @@ def load_resume_config(run_dir: Path) -> tuple[RunConfig, list[str]]:
         cfg[key] = tuple(cfg[key])
     for key in ("backbone_opts", "guard_opts"):
         cfg[key] = tuple(tuple(x) for x in cfg[key])
-    return RunConfig(**cfg, conditions=conditions), cmd
+    return RunConfig(**cfg, conditions=conditions)
 
 
 def execute(

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from harness.config import StressCondition, arms_of
-from harness.plan import final_records
+from harness.config import StressCondition
+from harness.plan import final_records, plan
 from harness.records import EpisodeRecord, RecordError, read_records
 from harness.stats import DEFAULT_MARGIN
 from harness.summary import summarize
@@ -36,14 +36,13 @@ class RunData:
 
     @property
     def planned_episodes(self) -> int | None:
-        """Every episode the run's command planned (conditions x tasks x init states x arms), from its manifest;
-        None for a manifest that does not say."""
-        cfg = self.manifest.get("config") or {}
+        """Every episode the run's command planned, from its manifest; None for a manifest that holds no config."""
+        from harness.session import config_from_manifest  # the run machinery: only when a run is read
+
         try:
-            per_arm = len(cfg["conditions"]) * len(cfg["tasks"]) * len(cfg["inits"])
-        except (KeyError, TypeError):
+            return len(plan(config_from_manifest(self.manifest)))
+        except (ValueError, KeyError, TypeError):
             return None
-        return per_arm * len(arms_of(cfg.get("guard"), cfg.get("only_arm")))
 
     def unfinished_note(self, name: str | None = None) -> str | None:
         """One line when the run holds fewer episodes than it planned (still running, or stopped before its end):
