@@ -3,7 +3,8 @@
     rcrm-harness --suite spatial --stress action --guard on      # short form of `rcrm-harness run ...`
     rcrm-harness list                                            # suites, backbones, stressors, guards, plugins
 
-Each subcommand lives in `harness/commands/<name>.py` with `add_parser(subparsers)` and `main(args) -> int`.
+Each core subcommand lives in `harness/commands/<name>.py` with `add_parser(subparsers)` and `main(args) -> int`. A
+plugin adds commands of its own through the `register_commands` hook (`harness.command`): RCRM-Guard's `rest`.
 Bad input exits 2 with one line naming the fix; nothing is written before the input has been checked.
 """
 
@@ -16,28 +17,65 @@ import sys
 import harness
 from harness.errors import UsageError
 
-COMMANDS = ("run", "list", "report", "check", "compare", "calibrate", "demos", "rest", "audit", "serve")
+from harness.command import CORE_COMMANDS
 
 
 class _Parser(argparse.ArgumentParser):
     """argparse, but errors are one line and exit 2 (argparse prints usage first)."""
 
+    # Plugins that failed to load: an unknown command may be one of theirs, so such an error names them.
+    broken_plugins: str = ""
+
     def error(self, message: str) -> None:  # type: ignore[override]
-        raise UsageError(f"{self.prog}: {message} (see {self.prog} --help)")
+        note = f" (note: {self.broken_plugins})" if self.broken_plugins and "invalid choice" in message else ""
+        raise UsageError(f"{self.prog}: {message}{note} (see {self.prog} --help)")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(plugin_args: tuple[str, ...] = (), command: str | None = None) -> argparse.ArgumentParser:
+    """The core's commands, then every command a loaded plugin registers (`--plugin` modules of the command line
+    included, so that a plugin tried out with `--plugin` can bring its command too). When `command` names a core
+    command the plugins' commands are left out: loading every plugin would only slow `check` or `report` down."""
     parser = _Parser(
         prog="rcrm-harness",
         description="Paired guarded/unguarded evaluation of robot policies on the official LIBERO protocol.",
     )
     parser.add_argument("--version", action="version", version=f"rcrm-harness {harness.__version__}")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
-    for name in COMMANDS:
+    for name in CORE_COMMANDS:
         module = _command_module(name)
         if module is not None:
             module.add_parser(sub)
+    if command in CORE_COMMANDS:
+        return parser
+    from harness.registry import build_registry
+
+    registry = build_registry(plugin_args)
+    failed = []
+    for name in registry.names("command"):
+        entry = registry.entries["command"][name]
+        try:
+            entry.cls.add_parser(sub)
+            added = sub.choices[name]
+            if "--plugin" not in added._option_string_actions:
+                # The line that named a `--plugin` module to bring this command must also parse under it.
+                added.add_argument("--plugin", action="append", default=[], metavar="MODULE", help="load a plugin module")
+        except Exception as exc:  # noqa: BLE001 - a plugin's broken parser must not take the other commands down
+            failed.append(f"command '{name}' of plugin '{entry.origin.plugin}' could not add its parser: "
+                          f"{type(exc).__name__}: {exc}")
+            sub.choices.pop(name, None)
+    parser.broken_plugins = "; ".join([p.line() for p in registry.broken()] + failed)
     return parser
+
+
+def plugin_args(argv: list[str]) -> tuple[str, ...]:
+    """The `--plugin MODULE` / `--plugin=MODULE` values of a command line, read before it is parsed."""
+    found = []
+    for i, arg in enumerate(argv):
+        if arg == "--plugin" and i + 1 < len(argv):
+            found.append(argv[i + 1])
+        elif arg.startswith("--plugin="):
+            found.append(arg.split("=", 1)[1])
+    return tuple(found)
 
 
 def _command_module(name: str):
@@ -59,7 +97,7 @@ def normalize_argv(argv: list[str]) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     argv = normalize_argv(list(sys.argv[1:] if argv is None else argv))
     try:
-        parser = build_parser()
+        parser = build_parser(plugin_args(argv), argv[0] if argv else None)
         args = parser.parse_args(argv)
         if not args.command:
             parser.print_help()

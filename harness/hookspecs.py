@@ -1,4 +1,4 @@
-"""Hook specifications of rcrm-harness: the whole plugin contract, one hook per extension kind.
+"""Hook specifications of rcrm-harness: the whole plugin contract, one hook per extension kind (a run's four, and commands).
 
 A plugin is a module (or object) with functions marked `@hookimpl`, listed under the entry-point group
 `rcrm_harness` of its distribution:
@@ -74,4 +74,14 @@ def register_suites(register: Register) -> None:
 
     A suite declares its name, short aliases, `max_steps`, the number of init states per task, and makes one
     environment per task. Aliases share the name space of suite names; a clash is an error naming both origins.
+    """
+
+
+@hookspec
+def register_commands(register: Register) -> None:
+    """Register subcommands of `rcrm-harness` (subclasses of `harness.command.Command`).
+
+    For work of a plugin's own that is not a run (RCRM-Guard's ReST loop). The parser is built from the registry, so
+    `rcrm-harness NAME` exists exactly when the plugin that registers it loads. A name the core owns
+    (`harness.command.CORE_COMMANDS`) is refused against the plugin that offered it.
     """

@@ -32,6 +32,7 @@ import pluggy
 
 from harness import hookspecs
 from harness.backbone import Backbone
+from harness.command import CORE_COMMANDS, Command
 from harness.errors import UsageError, unknown_choice
 from harness.guard.base import Guard
 from harness.params import parse_params, validate_defaults
@@ -40,14 +41,16 @@ from harness.suite import Suite
 from harness.stressor import CHANNEL_BASES, SEVERITIES, Stressor
 
 PLUGINS_ENV = "RCRM_HARNESS_PLUGINS"
-KINDS = ("suite", "backbone", "stressor", "guard")
+KINDS = ("suite", "backbone", "stressor", "guard", "command")
 HOOK_FOR_KIND = {
     "suite": "register_suites",
     "backbone": "register_backbones",
     "stressor": "register_stressors",
     "guard": "register_guards",
+    "command": "register_commands",
 }
-BASE_FOR_KIND: dict[str, type] = {"suite": Suite, "backbone": Backbone, "stressor": Stressor, "guard": Guard}
+BASE_FOR_KIND: dict[str, type] = {"suite": Suite, "backbone": Backbone, "stressor": Stressor, "guard": Guard,
+                                  "command": Command}
 NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_\-]*$")
 
 
@@ -179,6 +182,8 @@ def check_extension(kind: str, cls: Any) -> None:
         if getattr(cls, "default_severity", None) not in SEVERITIES:
             raise TypeError(f"stressor '{name}' default_severity must be in 0..5")
         check_inputs(getattr(cls, "touches", None), f"stressor '{name}' touches")
+    if kind == "command" and name in CORE_COMMANDS:
+        raise TypeError(f"command '{name}' is a core command of rcrm-harness; a plugin's command needs a name of its own")
     if kind == "suite":
         steps = getattr(cls, "max_steps", None)
         if not isinstance(steps, int) or steps < 1:

@@ -88,7 +88,7 @@ def test_list_shows_every_kind_with_its_origin():
     proc = run_cli("list")
     assert proc.returncode == 0, proc.stderr
     text = proc.stdout
-    for header in ("suites (", "backbones (", "stressors (", "guards (", "plugins:"):
+    for header in ("suites (", "backbones (", "stressors (", "guards (", "commands (", "plugins:"):
         assert header in text
     zero_line = next(line for line in text.splitlines() if line.strip().startswith("zero "))
     assert "rcrm-harness 0.1.0" in zero_line

@@ -1,4 +1,4 @@
-"""The ReST loop's labelling, filtering and fitting (harness/rest/), on hand-made and generated data."""
+"""The ReST loop's labelling, filtering and fitting (harness/guard/rcrm/rest/), on hand-made and generated data."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from harness.guard.rcrm.mlp import NumpyMLP, load_model
-from harness.rest.filtering import TrajectoryFilter, apply_filter
-from harness.rest.fitting import auc, calibrated, expected_calibration_error, fit_channels, logit_of, platt
-from harness.rest.labels import label, process_return
-from harness.rest.transitions import Transition
+from harness.guard.rcrm.rest.filtering import TrajectoryFilter, apply_filter
+from harness.guard.rcrm.rest.fitting import auc, calibrated, expected_calibration_error, fit_channels, logit_of, platt
+from harness.guard.rcrm.rest.labels import label, process_return
+from harness.guard.rcrm.rest.transitions import Transition
 
 
 def tr(ep: str, step: int, ctx: str, success: bool, to_end: int, *, rnd: int = 0, error: bool = False,

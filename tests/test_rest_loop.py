@@ -49,7 +49,7 @@ def test_rest_refuses_bad_input_in_one_line(tmp_path):
 
 
 def test_each_round_collects_on_placements_of_its_own():
-    from harness.commands.rest import round_init
+    from harness.guard.rcrm.rest.command import round_init
 
     assert [round_init("fresh:20", r) for r in (1, 2, 3)] == ["fresh:20@0", "fresh:20@1", "fresh:20@2"]
     assert round_init("fresh:5@7", 2) == "fresh:5@8" and round_init("0-9", 3) == "0-9"

@@ -49,11 +49,11 @@ def forwarded_run_argv(args: argparse.Namespace) -> list[str]:
 def execute_run(argv: list[str], run_dir, *, resume: bool, progress: bool):
     """Parse `argv` through the real `run` parser (so every run option keeps its own default and checks) and execute
     it into `run_dir`. Returns (exit code, config, registry)."""
-    from harness.cli import build_parser
+    from harness.cli import build_parser, plugin_args
     from harness.commands.run import config_from_args
     from harness.session import execute
 
-    run_args = build_parser().parse_args(argv)
+    run_args = build_parser(plugin_args(argv), argv[0]).parse_args(argv)
     run_args.argv = argv
     config, registry = config_from_args(run_args)
     code = execute(argv, config, registry, run_dir, resume=bool(resume and run_dir.exists()), progress=progress)

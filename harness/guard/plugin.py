@@ -1,9 +1,10 @@
-"""Registers the built-in guards."""
+"""Registers the built-in guards, and RCRM-Guard's own command (`rest`, its ReST loop)."""
 
 from __future__ import annotations
 
 from harness.guard.identity import IdentityGuard
 from harness.guard.rcrm import RcrmGuard
+from harness.guard.rcrm.rest.command import RestCommand
 from harness.hookspecs import hookimpl
 
 
@@ -11,3 +12,8 @@ from harness.hookspecs import hookimpl
 def register_guards(register) -> None:
     register(IdentityGuard)
     register(RcrmGuard)
+
+
+@hookimpl
+def register_commands(register) -> None:
+    register(RestCommand)

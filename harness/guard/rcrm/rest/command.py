@@ -1,10 +1,10 @@
-"""`rcrm-harness rest`: the seed paper's ReST loop for RCRM-Guard's learned channels, on the harness's own episodes.
+"""`rcrm-harness rest`, RCRM-Guard's own command (registered through `register_commands`): the seed paper's ReST loop for RCRM-Guard's learned channels, on the harness's own episodes.
 
     rcrm-harness rest --suite spatial --backbone scripted --stress action-burst,gripper-flip --rounds 3 --out value/
 
 Each round: collect (an ordinary run, `<out>/round-R.run`, of the backbone under the training stress on init states
 disjoint from the official evaluation, with RCRM-Guard recording every decision and scoring with the previous
-round's channels) -> filter (`harness.rest.filtering`, recorded) -> label (raw process return from the terminal
+round's channels) -> filter (`harness.guard.rcrm.rest.filtering`, recorded) -> label (raw process return from the terminal
 outcome, context-centered label with the statistics before the update; context statistics carry over rounds) ->
 fit (a calibrated failure predictor for the `neural` channel and V(s') for the `value` channel, on every kept
 transition so far, with held-out episodes) -> reconnect (`<out>/round-R/neural.npz`, `value.npz`, `model_card.json`;
@@ -22,14 +22,25 @@ import json
 import sys
 from pathlib import Path
 
+from harness.command import Command
 from harness.commands.collection import add_collection_options, execute_run, forwarded_run_argv
 from harness.errors import UsageError
 
 DEFAULT_INIT = "fresh:20"
 
 
+class RestCommand(Command):
+    name = "rest"
+    version = "1.0"
+    summary = "learn RCRM-Guard's value and failure channels from its own episodes (ReST)"
+
+    @classmethod
+    def add_parser(cls, sub: argparse._SubParsersAction) -> None:
+        add_parser(sub)
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("rest", help="learn RCRM-Guard's value and failure channels from its own episodes (ReST)",
+    p = sub.add_parser("rest", help=RestCommand.summary,
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--suite", help="suite name or alias (e.g. spatial)")
     p.add_argument("--backbone", default="scripted", help="backbone (default: scripted)")
@@ -79,10 +90,10 @@ def _round_argv(args: argparse.Namespace, run_dir: Path, round_: int, previous: 
 def main(args: argparse.Namespace) -> int:
     from harness.guard.rcrm.centering import ContextCenter
     from harness.records import read_records
-    from harness.rest.collect import transitions_of
-    from harness.rest.filtering import TrajectoryFilter, apply_filter
-    from harness.rest.fitting import fit_channels
-    from harness.rest.labels import label
+    from harness.guard.rcrm.rest.collect import transitions_of
+    from harness.guard.rcrm.rest.filtering import TrajectoryFilter, apply_filter
+    from harness.guard.rcrm.rest.fitting import fit_channels
+    from harness.guard.rcrm.rest.labels import label
     from harness.rng import keyed_generator
     from harness.plan import final_records
 

@@ -15,7 +15,7 @@ from collections import defaultdict
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from harness.rest.transitions import Transition
+from harness.guard.rcrm.rest.transitions import Transition
 
 
 @dataclass(frozen=True)

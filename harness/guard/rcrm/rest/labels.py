@@ -15,7 +15,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 from harness.guard.rcrm.centering import ContextCenter
-from harness.rest.transitions import Transition
+from harness.guard.rcrm.rest.transitions import Transition
 
 DEFAULT_GAMMA = 0.99
 

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from harness.guard.rcrm.mlp import NumpyMLP, fit_mlp
-from harness.rest.labels import Labelled
+from harness.guard.rcrm.rest.labels import Labelled
 
 
 def split_episodes(episodes: list[str], heldout: float,

@@ -17,7 +17,7 @@ from harness.guard.rcrm.centering import context_key
 from harness.guard.rcrm.channels import neural_inputs
 from harness.guard.rcrm.features import next_states, phase_of
 from harness.guard.rcrm.params import RcrmParams
-from harness.rest.transitions import Transition
+from harness.guard.rcrm.rest.transitions import Transition
 
 
 def episode_id(record: Any) -> str:

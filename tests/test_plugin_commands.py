@@ -1,0 +1,98 @@
+"""A plugin's own subcommand (`register_commands`): it exists exactly when its plugin loads, it cannot replace a core
+command, and a broken one takes nothing else down. RCRM-Guard's `rest` arrives this way."""
+
+from __future__ import annotations
+
+import textwrap
+
+from harness.cli import main
+from tests.conftest import BUILTIN_PLUGINS
+
+PLUGIN = textwrap.dedent(
+    """
+    from harness.command import Command
+    from harness.hookspecs import hookimpl
+
+
+    class Echo(Command):
+        name = "echo-word"
+        version = "0.2"
+        summary = "prints its word"
+
+        @classmethod
+        def add_parser(cls, sub):
+            p = sub.add_parser(cls.name, help=cls.summary)
+            p.add_argument("word")
+            p.set_defaults(handler=lambda args: print("echo", args.word) or 3)
+
+
+    class Usurper(Command):
+        name = "check"
+        version = "0.1"
+
+        @classmethod
+        def add_parser(cls, sub):
+            raise AssertionError("a core name is refused before its parser is asked for")
+
+
+    class Broken(Command):
+        name = "broken-parser"
+        version = "0.1"
+
+        @classmethod
+        def add_parser(cls, sub):
+            raise RuntimeError("no parser today")
+
+
+    @hookimpl
+    def register_commands(register):
+        register(Echo)
+        register(Usurper)
+        register(Broken)
+    """
+)
+
+
+def write_plugin(tmp_path):
+    path = tmp_path / "echo_plugin.py"
+    path.write_text(PLUGIN)
+    return str(path)
+
+
+def test_a_plugin_command_runs_through_the_cli_and_is_listed_with_its_plugin(tmp_path, capsys):
+    plugin = write_plugin(tmp_path)
+    assert main(["echo-word", "hello", "--plugin", plugin]) == 3
+    assert "echo hello" in capsys.readouterr().out
+    assert main(["list", "--plugin", plugin]) == 0
+    out = capsys.readouterr().out
+    rows = [r.split() for r in out.splitlines()]
+    assert ["echo-word", "0.2", "module", plugin, "prints", "its", "word"] in rows
+    # the core's `check` stays the core's: the plugin's claim to it is refused against the plugin (its other
+    # commands are kept: the row above), so its parser is never asked for
+    line = next(r for r in out.splitlines() if f"plugin '{plugin}'" in r)
+    assert "failed: command 'check' is a core command of rcrm-harness" in line
+
+
+def test_without_its_plugin_the_command_does_not_exist(tmp_path, capsys):
+    assert main(["echo-word", "hello"]) == 2
+    err = capsys.readouterr().err
+    assert "invalid choice: 'echo-word'" in err
+
+
+def test_a_command_whose_parser_breaks_is_named_and_the_others_still_work(tmp_path, capsys):
+    plugin = write_plugin(tmp_path)
+    assert main(["broken-parser", "--plugin", plugin]) == 2
+    (line,) = [x for x in capsys.readouterr().err.splitlines() if x.startswith("error:")]
+    assert "invalid choice: 'broken-parser'" in line
+    assert f"command 'broken-parser' of plugin '{plugin}' could not add its parser: RuntimeError: no parser today" in line
+    assert main(["echo-word", "still", "--plugin", plugin]) == 3
+
+
+def test_rest_is_the_rcrm_guards_command_and_leaves_with_its_plugin(monkeypatch, capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "plugin 'builtin_guards' (rcrm-harness" in out and "guard rcrm, command rest" in out
+    without_guards = ",".join(p for p in BUILTIN_PLUGINS.split(",") if p != "builtin_guards")
+    monkeypatch.setenv("RCRM_HARNESS_PLUGINS", without_guards)
+    assert main(["rest", "--suite", "spatial"]) == 2
+    assert "invalid choice: 'rest'" in capsys.readouterr().err
