@@ -1,7 +1,7 @@
 """The `rcrm-harness` command.
 
     rcrm-harness --suite spatial --stress action --guard on      # short form of `rcrm-harness run ...`
-    rcrm-harness list                                            # suites, backbones, stressors, guards, plugins
+    rcrm-harness list                                            # suites, backbones, stressors, guards, commands, plugins
 
 Each core subcommand lives in `harness/commands/<name>.py` with `add_parser(subparsers)` and `main(args) -> int`. A
 plugin adds commands of its own through the `register_commands` hook (`harness.command`): RCRM-Guard's `rest`.
@@ -45,7 +45,7 @@ def build_parser(plugin_args: tuple[str, ...] = (), command: str | None = None) 
         module = _command_module(name)
         if module is not None:
             module.add_parser(sub)
-    if command in CORE_COMMANDS:
+    if command in CORE_COMMANDS or command == "--version":
         return parser
     from harness.registry import build_registry
 
@@ -53,18 +53,37 @@ def build_parser(plugin_args: tuple[str, ...] = (), command: str | None = None) 
     failed = []
     for name in registry.names("command"):
         entry = registry.entries["command"][name]
-        try:
-            entry.cls.add_parser(sub)
-            added = sub.choices[name]
-            if "--plugin" not in added._option_string_actions:
-                # The line that named a `--plugin` module to bring this command must also parse under it.
-                added.add_argument("--plugin", action="append", default=[], metavar="MODULE", help="load a plugin module")
-        except Exception as exc:  # noqa: BLE001 - a plugin's broken parser must not take the other commands down
-            failed.append(f"command '{name}' of plugin '{entry.origin.plugin}' could not add its parser: "
-                          f"{type(exc).__name__}: {exc}")
-            sub.choices.pop(name, None)
+        problem = _add_plugin_command(sub, entry.cls)
+        if problem:
+            failed.append(f"command '{name}' of plugin '{entry.origin.plugin}' could not add its parser: {problem}")
     parser.broken_plugins = "; ".join([p.line() for p in registry.broken()] + failed)
     return parser
+
+
+def _add_plugin_command(sub: argparse._SubParsersAction, cls: type) -> str | None:
+    """Add one plugin command's parser; on any failure take back everything its `add_parser` added (names, aliases,
+    help lines), so a broken plugin leaves neither a listed command nor one that parses to no handler."""
+    names, helps = set(sub.choices), len(sub._choices_actions)
+    try:
+        cls.add_parser(sub)
+        added = sub.choices.get(cls.name)
+        if added is None or set(sub.choices) - names - {cls.name} - set(_aliases(sub, added)):
+            raise TypeError(f"add_parser must add the parser '{cls.name}' (and only its aliases)")
+        if not callable(added.get_default("handler")):
+            raise TypeError("add_parser must set_defaults(handler=...) to a callable")
+        if "--plugin" not in added._option_string_actions:
+            # The line that named a `--plugin` module to bring this command must also parse under it.
+            added.add_argument("--plugin", action="append", default=[], metavar="MODULE", help="load a plugin module")
+        return None
+    except Exception as exc:  # noqa: BLE001 - a plugin's broken parser must not take the other commands down
+        for new in set(sub.choices) - names:
+            del sub.choices[new]
+        del sub._choices_actions[helps:]
+        return f"{type(exc).__name__}: {exc}"
+
+
+def _aliases(sub: argparse._SubParsersAction, parser: argparse.ArgumentParser) -> list[str]:
+    return [name for name, p in sub.choices.items() if p is parser]
 
 
 def plugin_args(argv: list[str]) -> tuple[str, ...]:

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import textwrap
 
+import pytest
+
 from harness.cli import main
 from tests.conftest import BUILTIN_PLUGINS
 
@@ -32,7 +34,27 @@ PLUGIN = textwrap.dedent(
 
         @classmethod
         def add_parser(cls, sub):
-            raise AssertionError("a core name is refused before its parser is asked for")
+            sub.add_parser(cls.name).set_defaults(handler=lambda args: 0)
+
+
+    class HalfWay(Command):
+        name = "half-way"
+        version = "0.1"
+        summary = "adds its parser and an alias, then fails"
+
+        @classmethod
+        def add_parser(cls, sub):
+            sub.add_parser(cls.name, help=cls.summary, aliases=["hw"])
+            raise ValueError("gave up after adding")
+
+
+    class NoHandler(Command):
+        name = "no-handler"
+        version = "0.1"
+
+        @classmethod
+        def add_parser(cls, sub):
+            sub.add_parser(cls.name, help="parses, but to nothing")
 
 
     class Broken(Command):
@@ -49,6 +71,8 @@ PLUGIN = textwrap.dedent(
         register(Echo)
         register(Usurper)
         register(Broken)
+        register(HalfWay)
+        register(NoHandler)
     """
 )
 
@@ -86,6 +110,18 @@ def test_a_command_whose_parser_breaks_is_named_and_the_others_still_work(tmp_pa
     assert "invalid choice: 'broken-parser'" in line
     assert f"command 'broken-parser' of plugin '{plugin}' could not add its parser: RuntimeError: no parser today" in line
     assert main(["echo-word", "still", "--plugin", plugin]) == 3
+    # a parser that fails after adding itself (and an alias) leaves nothing behind: no help line, no alias that
+    # would parse to a namespace without a handler; nor does one that sets no handler
+    for argv, name, why in ((["hw"], "half-way", "ValueError: gave up after adding"),
+                            (["no-handler"], "no-handler", "set_defaults(handler=...)")):
+        assert main([*argv, f"--plugin={plugin}"]) == 2
+        (line,) = [x for x in capsys.readouterr().err.splitlines() if x.startswith("error:")]
+        assert f"invalid choice: '{argv[0]}'" in line and f"command '{name}' of plugin '{plugin}'" in line and why in line
+    with pytest.raises(SystemExit):
+        main(["--help", "--plugin", plugin])
+    listed = capsys.readouterr().out
+    assert "echo-word" in listed and "prints its word" in listed
+    assert "half-way" not in listed and "hw" not in listed.split() and "no-handler" not in listed
 
 
 def test_rest_is_the_rcrm_guards_command_and_leaves_with_its_plugin(monkeypatch, capsys):

@@ -1,4 +1,4 @@
-"""`rcrm-harness list`: every suite, backbone, stressor and guard, with where it comes from.
+"""`rcrm-harness list`: every suite, backbone, stressor, guard and plugin command, with where it comes from.
 
 Each stressor line says whether it reaches the chosen backbone (`--backbone`, default the run's default, scripted):
 whether it changes an input that backbone reads (`harness.reach`). `--params` prints every parameter with its
@@ -16,7 +16,7 @@ from harness.registry import KINDS, build_registry
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("list", help="list suites, backbones, stressors, guards and plugins", description=__doc__)
+    p = sub.add_parser("list", help="list suites, backbones, stressors, guards, plugin commands and plugins", description=__doc__)
     p.add_argument("--plugin", action="append", default=[], metavar="MODULE", help="also load this module")
     p.add_argument("--params", action="store_true",
                    help="show every parameter: its neutral value (severity 0) and what a run uses (default severity), range")
