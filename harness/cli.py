@@ -67,7 +67,7 @@ def _add_plugin_command(sub: argparse._SubParsersAction, cls: type) -> str | Non
     try:
         cls.add_parser(sub)
         added = sub.choices.get(cls.name)
-        if added is None or set(sub.choices) - names - {cls.name} - set(_aliases(sub, added)):
+        if added is None or any(sub.choices[n] is not added for n in set(sub.choices) - names):  # alias: same parser
             raise TypeError(f"add_parser must add the parser '{cls.name}' (and only its aliases)")
         if not callable(added.get_default("handler")):
             raise TypeError("add_parser must set_defaults(handler=...) to a callable")
@@ -80,10 +80,6 @@ def _add_plugin_command(sub: argparse._SubParsersAction, cls: type) -> str | Non
             del sub.choices[new]
         del sub._choices_actions[helps:]
         return f"{type(exc).__name__}: {exc}"
-
-
-def _aliases(sub: argparse._SubParsersAction, parser: argparse.ArgumentParser) -> list[str]:
-    return [name for name, p in sub.choices.items() if p is parser]
 
 
 def plugin_args(argv: list[str]) -> tuple[str, ...]:

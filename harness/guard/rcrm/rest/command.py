@@ -36,11 +36,11 @@ class RestCommand(Command):
 
     @classmethod
     def add_parser(cls, sub: argparse._SubParsersAction) -> None:
-        add_parser(sub)
+        _add_parser(sub)
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("rest", help=RestCommand.summary,
+def _add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(RestCommand.name, help=RestCommand.summary,
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--suite", help="suite name or alias (e.g. spatial)")
     p.add_argument("--backbone", default="scripted", help="backbone (default: scripted)")
