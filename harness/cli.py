@@ -83,13 +83,19 @@ def _add_plugin_command(sub: argparse._SubParsersAction, cls: type) -> str | Non
 
 
 def plugin_args(argv: list[str]) -> tuple[str, ...]:
-    """The `--plugin MODULE` / `--plugin=MODULE` values of a command line, read before it is parsed."""
+    """The `--plugin MODULE` / `--plugin=MODULE` values of a command line, read before it is parsed.
+
+    argparse also accepts a unique abbreviation (`--plug MODULE`); no other option of ours starts with `--pl`, so
+    any `--pl...` prefix of `--plugin` is one. Missing it would make a plugin's own command an invalid choice."""
     found = []
     for i, arg in enumerate(argv):
-        if arg == "--plugin" and i + 1 < len(argv):
+        option, eq, value = arg.partition("=")
+        if len(option) < 4 or not "--plugin".startswith(option):
+            continue
+        if eq:
+            found.append(value)
+        elif i + 1 < len(argv):
             found.append(argv[i + 1])
-        elif arg.startswith("--plugin="):
-            found.append(arg.split("=", 1)[1])
     return tuple(found)
 
 

@@ -193,19 +193,29 @@ def check_extension(kind: str, cls: Any) -> None:
                 raise TypeError(f"suite '{name}' alias {alias!r} is not a valid name")
 
 
+# A plugin file already executed, by (path, mtime, size): a plugin's own command builds its parser from one registry
+# and then its own registry, and a module with side effects at import must not run twice. A changed file runs again.
+_LOADED_FILES: dict[tuple[str, int, int], Any] = {}
+
+
 def load_local_module(spec: str) -> Any:
     """Import a `--plugin` module: a dotted name importable from here (the working directory counts, as it does
-    for `python -m`), or the path of a `.py` file."""
+    for `python -m`), or the path of a `.py` file (executed once per version of the file)."""
     if spec.endswith(".py") or os.sep in spec:
         path = os.path.abspath(spec)
         if not os.path.isfile(path):
             raise ImportError(f"no plugin file {path}")
+        stat = os.stat(path)
+        key = (path, stat.st_mtime_ns, stat.st_size)
+        if key in _LOADED_FILES:
+            return _LOADED_FILES[key]
         name = "rcrm_local_" + re.sub(r"\W", "_", os.path.splitext(os.path.basename(path))[0])
         module_spec = importlib.util.spec_from_file_location(name, path)
         assert module_spec is not None and module_spec.loader is not None
         module = importlib.util.module_from_spec(module_spec)
         sys.modules[name] = module
         module_spec.loader.exec_module(module)
+        _LOADED_FILES[key] = module
         return module
     cwd = os.getcwd()
     if cwd not in sys.path and "" not in sys.path:

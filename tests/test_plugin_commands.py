@@ -12,8 +12,14 @@ from tests.conftest import BUILTIN_PLUGINS
 
 PLUGIN = textwrap.dedent(
     """
+    import pathlib
+
     from harness.command import Command
     from harness.hookspecs import hookimpl
+
+    # a side effect at import, counted: the module must run once however many registries load it
+    with pathlib.Path(__file__).with_suffix(".loads").open("a") as loads:
+        loads.write("x")
 
 
     class Echo(Command):
@@ -25,7 +31,16 @@ PLUGIN = textwrap.dedent(
         def add_parser(cls, sub):
             p = sub.add_parser(cls.name, help=cls.summary)
             p.add_argument("word")
-            p.set_defaults(handler=lambda args: print("echo", args.word) or 3)
+            p.set_defaults(handler=cls.run)
+
+        @staticmethod
+        def run(args):
+            # as `rest` does: the command resolves its extensions from a registry of its own
+            from harness.registry import build_registry
+
+            build_registry(tuple(args.plugin))
+            print("echo", args.word)
+            return 3
 
 
     class Usurper(Command):
@@ -87,6 +102,12 @@ def test_a_plugin_command_runs_through_the_cli_and_is_listed_with_its_plugin(tmp
     plugin = write_plugin(tmp_path)
     assert main(["echo-word", "hello", "--plugin", plugin]) == 3
     assert "echo hello" in capsys.readouterr().out
+    # the parser's registry and the command's own both load the file: it ran once (twice before the cache)
+    assert (tmp_path / "echo_plugin.loads").read_text() == "x"
+    # argparse's abbreviations of --plugin load the plugin too, or its command would be an invalid choice
+    for argv in (["--plug", plugin], [f"--plu={plugin}"]):
+        assert main(["echo-word", "again", *argv]) == 3
+        assert "echo again" in capsys.readouterr().out
     assert main(["list", "--plugin", plugin]) == 0
     out = capsys.readouterr().out
     rows = [r.split() for r in out.splitlines()]
