@@ -177,6 +177,51 @@ def test_check_refuses_what_it_cannot_judge(tmp_path, capsys):
     assert cli_main(["check", str(tmp_path / "nothing"), "--non-regression"]) == 2
 
 
+def _agreeing_run(directory: Path, inits: range, **manifest_changes) -> Path:
+    """A paired clean run over tasks 0-4 where both arms succeed everywhere: no discordant pair."""
+    recs = [episode(t, i, arm, True) for t in range(5) for i in inits for arm in ("unguarded", "guarded")]
+    m = manifest(directory.name, tasks=range(5), inits=inits)
+    for key, value in manifest_changes.items():
+        m["protocol"][key] = value
+    return write_run(directory, recs, m)
+
+
+def test_check_pools_runs_on_disjoint_pairs_and_refuses_what_is_not_one_set(tmp_path, capsys):
+    first = _agreeing_run(tmp_path / "first", range(0, 20))  # 100 pairs: too few to show 2 pp at zero discordance
+    second = _agreeing_run(tmp_path / "second", range(20, 40))
+    whole = _agreeing_run(tmp_path / "whole", range(0, 40))  # the one run that pooling stands for
+    for alone in (first, second):
+        assert cli_main(["check", str(alone), "--non-regression"]) == 3
+    capsys.readouterr()
+    # pooled, the 200 pairs clear the 189 that the inconclusive line asks for: the verdict of the single 200-pair run
+    assert cli_main(["check", str(first), str(second), "--non-regression"]) == 0
+    pooled = capsys.readouterr().out.strip()
+    assert pooled.startswith("NON-INFERIOR (none, 200 pairs from 2 runs; 0 guarded-only, 0 unguarded-only)")
+    assert cli_main(["check", str(whole), "--non-regression"]) == 0
+    assert capsys.readouterr().out.strip() == pooled.replace(" from 2 runs", "")
+
+    def refused(*runs: Path) -> str:
+        assert cli_main(["check", *map(str, runs), "--non-regression"]) == 2
+        return capsys.readouterr().err
+
+    assert "named twice" in refused(first, first)
+    assert "both hold pair libero_spatial|t0|i15|s0|none" in refused(first, _agreeing_run(tmp_path / "o", range(15, 25)))
+    longer = _agreeing_run(tmp_path / "longer", range(40, 60), max_steps=400)
+    assert "not the same arms (max_steps: 220 vs 400)" in refused(first, longer)
+    other_ckpt = _agreeing_run(tmp_path / "ckpt", range(40, 60), backbone_opts={"path": "other"})
+    assert "backbone_opts.path: None vs 'other'" in refused(first, other_ckpt)
+    stressed = write_run(tmp_path / "stressed", [episode(0, 60, arm, True, stress_id="action_noise@1")
+                                                 for arm in ("unguarded", "guarded")],
+                         manifest("stressed", tasks=[0], inits=[60], stress=sweep_stress("action_noise", (1,))))
+    assert "has no stress condition 'none'" in refused(first, stressed)
+    # another harness commit with the same protocol pools, with a note
+    m = json.loads((second / "manifest.json").read_text())
+    m["git"] = {"commit": "f" * 40, "dirty": False}
+    (second / "manifest.json").write_text(json.dumps(m))
+    proc = run_cli("check", str(first), str(second), "--non-regression")
+    assert proc.returncode == 0 and "different harness builds" in proc.stderr, proc.stderr
+
+
 # `compare` is tested in tests/test_compare.py.
 
 
