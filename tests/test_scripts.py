@@ -160,3 +160,50 @@ def test_recipe_selects_a_checkpoint_then_calibrates_and_evaluates_that_one(tmp_
     last = f"{checkpoints / '001000'}/pretrained_model"
     assert json.loads((evaluation / "calibration.json").read_text())["backbone_opts"]["path"] == last
     assert dict(config(evaluation / "clean")["backbone_opts"])["path"] == last
+
+
+def _average(*args: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(SCRIPTS / "average_checkpoints.py"), *map(str, args)],
+                          capture_output=True, text=True, cwd=SCRIPTS.parent, timeout=300)
+
+
+def test_average_checkpoints_is_the_mean_of_one_runs_weights_and_loads_as_a_policy(tmp_path, spatial_suite) -> None:
+    """Two checkpoints of one (constructed) run: weights apart, config equal but for the resumed run's
+    `pretrained_path`. The output is their element-wise mean, and `--backbone lerobot` loads and runs it."""
+    import torch
+    from safetensors.torch import load_file, save_file
+
+    from tests.backbone_helpers import libero_observation
+    from tests.lerobot_policies import CONTEXT, loaded, save_policy
+
+    first = save_policy(tmp_path / "001000" / "pretrained_model", "act", size=64)
+    second = tmp_path / "002000" / "pretrained_model"
+    save_policy(second, "act", size=64)
+    weights = load_file(str(second / "model.safetensors"))
+    torch.manual_seed(1)
+    save_file({k: v + torch.randn_like(v) for k, v in weights.items()}, str(second / "model.safetensors"))
+    config = json.loads((second / "config.json").read_text())
+    config["pretrained_path"] = str(tmp_path / "last" / "pretrained_model")  # what a resumed run writes
+    (second / "config.json").write_text(json.dumps(config))
+
+    out = tmp_path / "averaged"
+    done = _average(first.parent, second, "--out", out)  # a checkpoint folder or its pretrained_model
+    assert done.returncode == 0, done.stderr
+    a, b, mean = (load_file(str(f / "model.safetensors")) for f in (first, second, out))
+    assert set(mean) == set(a) and any(not torch.equal(a[k], b[k]) for k in a)
+    for k in a:
+        torch.testing.assert_close(mean[k], (a[k] + b[k]) / 2)
+    sources = json.loads((out / "averaged_from.json").read_text())["mean_of"]
+    assert [s["path"] for s in sources] == [str(first.resolve()), str(second.resolve())]
+    policy = loaded(out, resize=64)
+    policy.reset("pick up the black bowl", CONTEXT)
+    assert policy.act(libero_observation(spatial_suite)).shape[1] == 7
+
+    # What is not one run's checkpoints is refused in one line, and nothing is written.
+    other = save_policy(tmp_path / "diffusion", "diffusion")
+    for args, says in (((first, other), "differ in config.json"), ((first, first.parent), "named twice"),
+                       ((first, second), "exists"), ((first,), "at least two")):
+        target = out if says == "exists" else tmp_path / "refused"
+        done = _average(*args, "--out", target)
+        assert done.returncode != 0 and says in done.stderr, done.stderr
+        assert len(done.stderr.strip().splitlines()) == 1 and not (tmp_path / "refused").exists()
