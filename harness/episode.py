@@ -100,15 +100,16 @@ def run_episode(
     wait_steps: int = WAIT_STEPS,
     action_bounds: str = OFFICIAL_BOUNDS,
     on_frame: Callable[[int, dict[str, Any]], None] | None = None,
-    on_step: Callable[[Observation, np.ndarray], None] | None = None,
+    on_step: Callable[[Observation, np.ndarray, np.ndarray | None], None] | None = None,
     video_camera: str = "agentview",
     render: str = "on-demand",
 ) -> EpisodeOutcome:
     """Run one episode; never raises for anything that happens inside it.
 
-    `on_step(observation, action)`, when given, sees every policy step's clean observation (every camera in
-    `spec.cameras + extra_cameras`, rendered at every step) and the action then sent to the simulator: the
-    demonstration recorder's view.
+    `on_step(observation, action, intended)`, when given, sees every policy step's clean observation (every camera
+    in `spec.cameras + extra_cameras`, rendered at every step), the action then sent to the simulator, and the
+    backbone's own action for that step (its chunk before any stress or guard layer; None where a layer changed the
+    chunk's length, so that no action of the backbone's is the one for this step): the demonstration recorder's view.
     """
     started = time.perf_counter()
     layers = policy.layers()
@@ -153,14 +154,19 @@ def run_episode(
         for i in range(wait_steps):
             env.step(DUMMY_ACTION, frames=frames_for(i == wait_steps - 1))
         queue: deque[np.ndarray] = deque()
+        intended: deque[np.ndarray | None] = deque()  # in step with `queue`: the backbone's own action for each step
         while steps < max(context.max_steps, 0):
             seen: Observation | None = None
             if not queue:
                 phase = "query"
                 obs = seen = env.observation(steps, cameras, privileged)
+                backbone_layer.loop_chunk = None
                 chunk = policy.act(obs, Query(step=steps, number=0))
                 queries += 1
                 queue.extend(chunk)
+                if on_step is not None:
+                    own = backbone_layer.loop_chunk
+                    intended.extend(own if own is not None and len(own) == len(chunk) else [None] * len(chunk))
             elif watched:
                 obs = step_obs(steps)
             if on_step is not None and seen is None:
@@ -172,7 +178,7 @@ def run_episode(
             action, outside = check_action(action, action_bounds)
             out_of_bounds += int(outside)
             if on_step is not None:
-                on_step(seen, action)
+                on_step(seen, action, intended.popleft())
             # No frames after the last step: no query will read them (a render is ~100 ms on a CPU).
             done = env.step(action, frames=frames_for(not queue and steps + 1 < context.max_steps))
             executed.append(action)

@@ -107,6 +107,9 @@ class BackboneLayer(Layer):
         self._spec = None if self._resamples else backbone.spec()
         self._chunk_size = backbone.spec().chunk_size
         self._last: tuple[int, bytes, np.ndarray] | None = None
+        # The chunk the backbone itself proposed at the loop's last query (number 0), before any stress or guard
+        # layer changed it: what a demonstration labels as the intended actions (`demos --label intended`).
+        self.loop_chunk: np.ndarray | None = None
 
     def reset(self, instruction: str, context: EpisodeContext) -> None:
         self.instruction_given = instruction
@@ -115,6 +118,7 @@ class BackboneLayer(Layer):
         self.backbone_seconds = 0.0
         self.proposals = []
         self._last = None
+        self.loop_chunk = None
         self.backbone.reset(instruction, context)
 
     def _input_key(self, obs: Observation) -> bytes:
@@ -144,6 +148,8 @@ class BackboneLayer(Layer):
                                f"{self._chunk_size}")
             if query.number == 0 and not self._resamples:
                 self._last = (query.step, key, chunk)
+        if query.number == 0:
+            self.loop_chunk = chunk
         if self.keep_proposals:
             self.proposals.append((query.step, query.number, chunk.copy()))
         return chunk

@@ -69,12 +69,15 @@ def test_export_loads_with_lerobot_with_the_right_features_and_frames(export):
     # the actions are the executed ones: the same trajectory as the plain (on-demand rendering) run
     demo = load_demo(demo_path(export["run"], "none", kept[0][0], kept[0][1], "unguarded"))
     assert np.allclose(torch.stack([ds[i]["action"] for i in range(len(ds))]).numpy(), demo["action"])
+    # with no action stressor the demonstrator's own actions are the executed ones, step for step across its chunks
+    assert np.array_equal(demo["intended"], demo["action"])
     assert recs[kept[0]].actions_digest == _records(export["plain"])[kept[0]].actions_digest
     # the stored pixels are the recorded ones (images are lossless)
     decoded = (item["observation.images.image2"].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
     assert np.array_equal(decoded, demo["frames"]["robot0_eye_in_hand"][-1])
     meta = json.loads((export["out"] / METADATA_FILE).read_text())
     assert meta["resize"] == SIZE and meta["backbone"] == "scripted" and meta["privileged_demonstrator"] is True
+    assert meta["action_label"] == "executed"
     assert [(e["task"], e["init"]) for e in meta["kept"]] == kept
     assert [(e["task"], e["init"]) for e in meta["failed_left_out"]] == left
     assert "1 episodes" in export["stderr"] and "1 failed" in export["stderr"]
@@ -102,6 +105,51 @@ def test_lerobot_train_runs_on_the_export_and_the_policy_runs_in_the_harness(exp
     assert rec.error is None and rec.steps == 16 and rec.backbone_queries == 2
     manifest = json.loads((out / "manifest.json").read_text())
     assert f'"resize": {SIZE}' in json.dumps(manifest)  # the adaptation is recorded
+
+
+def test_intended_labels_are_the_demonstrators_actions_before_the_action_stressor(tmp_path, spatial_suite):
+    """`--label intended` under `action-scale`@3 (translation and rotation x 0.65, gripper untouched): the executed
+    actions are exactly the labels scaled, step for step; `--resume --label executed` re-exports the other label from
+    the same episodes; an episode without intended actions is refused before the dataset is touched."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from harness.demos.export import action_labels, export
+
+    out = tmp_path / "scaled"
+    args = ("demos", "--suite", "spatial", "--tasks", "0", "--init", "fresh:1", "--max-steps", "30", "--keep-failed",
+            "--stress", "action-scale", "--severity", "3", "--resize", str(SIZE), "--workers", "1", "--no-progress",
+            "--out", str(out))
+    proc = run_cli(*args, "--label", "intended", env=OFFLINE)
+    assert proc.returncode == 0, proc.stderr
+    (saved,) = (out.parent / "scaled.run" / "demos").glob("*.npz")
+    demo = load_demo(saved)
+    executed, intended = demo["action"], demo["intended"]
+    assert len(executed) == 30 and not np.allclose(executed, intended)
+    np.testing.assert_allclose(executed[:, :6], np.clip(intended[:, :6] * 0.65, -1, 1), rtol=1e-6, atol=1e-7)
+    np.testing.assert_array_equal(executed[:, 6], intended[:, 6])
+
+    def dataset_actions() -> np.ndarray:
+        ds = LeRobotDataset("rcrm-harness/scaled", root=out)
+        return torch.stack([ds[i]["action"] for i in range(len(ds))]).numpy()
+
+    assert np.array_equal(dataset_actions(), intended)
+    assert json.loads((out / METADATA_FILE).read_text())["action_label"] == "intended"
+    proc = run_cli(*args, "--resume", "--label", "executed", env=OFFLINE)
+    assert proc.returncode == 0, proc.stderr
+    assert np.array_equal(dataset_actions(), executed)
+
+    # A step with no intended action (a layer changed the chunk's length): refused, and the dataset stays as it was.
+    recorder = DemoRecorder(saved, SIZE)
+    obs = libero_observation(spatial_suite)
+    recorder(obs, np.zeros(7), np.zeros(7))
+    recorder(obs, np.zeros(7), None)
+    recorder.save(success=True, instruction="x", meta={})
+    assert np.array_equal(action_labels(saved, "executed"), np.zeros((2, 7)))
+    records = list(final_records(read_records(out.parent / "scaled.run" / "records.jsonl")))
+    with pytest.raises(ValueError, match="1 step.s. have no intended action"):
+        export(records, out.parent / "scaled.run", out, size=SIZE, repo_id="rcrm-harness/scaled", keep_failed=True,
+               label="intended")
+    assert np.array_equal(dataset_actions(), executed)
 
 
 def test_resize_at_export_equals_resize_at_evaluation(spatial_suite, tmp_path):

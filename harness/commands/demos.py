@@ -8,6 +8,13 @@ unguarded, with every step's frames captured (`run --demo-frames`); the run's re
 (failures are then kept and flagged in `meta/rcrm_harness.json`). Demonstrations should come from init sources
 disjoint from the official 50 init states (fresh placements, `--init fresh:N`), so that a policy trained on them is
 evaluated on states it never saw; `--stress` adds stressors (sim stressors make augmented data).
+
+`--label intended` labels each frame with the demonstrator's own action for that step instead of the action the
+simulator received. Under an action stressor (e.g. `--stress action-noise --severity 2`, with a demonstrator that
+re-plans every step, `--backbone-opt chunk_size=1`) that is DART-style data: the noise carries the robot off the
+expert's path, and the labels are the expert's corrections from there, the states a cloned policy drifts into.
+Without an action stressor both labels are the same actions. The run keeps both, so `--resume` re-exports with
+either label without running an episode again.
 """
 
 from __future__ import annotations
@@ -39,6 +46,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="store frames at SIZE x SIZE (area mean; must divide 256); 0 = native 256 (default). "
                         "Evaluate the trained policy with --backbone-opt resize=SIZE")
     p.add_argument("--keep-failed", action="store_true", help="keep failed episodes too (flagged in the metadata)")
+    p.add_argument("--label", choices=("executed", "intended"), default="executed",
+                   help="each frame's action: the one executed (default), or the demonstrator's own before any "
+                        "action stressor (DART-style, with --stress action-noise)")
     p.add_argument("--repo-id", help="the dataset's repo_id (default: rcrm-harness/<out folder name>)")
     p.add_argument("--out", required=False, help="dataset folder (created; rebuilt from the run on --resume)")
     add_collection_options(p)
@@ -94,7 +104,10 @@ def main(args: argparse.Namespace) -> int:
         "run_dir": str(run_dir),
         "command": ["rcrm-harness", *getattr(args, "argv", [])],
     }
-    summary = export(records, run_dir, out, size=args.resize, repo_id=args.repo_id or f"rcrm-harness/{out.name}",
-                     keep_failed=args.keep_failed, meta=meta)
+    try:
+        summary = export(records, run_dir, out, size=args.resize, repo_id=args.repo_id or f"rcrm-harness/{out.name}",
+                         keep_failed=args.keep_failed, meta=meta, label=args.label)
+    except ValueError as exc:  # refused before the dataset is touched; the run's episodes stay for another export
+        raise UsageError(f"demos: {exc}") from None
     print(f"demos: {summary.line()} -> {out}", file=sys.stderr)
     return 0 if summary.kept else 1

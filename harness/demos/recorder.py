@@ -1,5 +1,7 @@
-"""Captures one episode's demonstration in the worker: both cameras, the 8-D state and the executed action, at every
-policy step, written as one compressed .npz beside the run's records.
+"""Captures one episode's demonstration in the worker: both cameras, the 8-D state, the executed action and the
+backbone's own (intended) action, at every policy step, written as one compressed .npz beside the run's records.
+The two actions differ only under an action stressor (or a guard): the export labels frames with either
+(`demos --label`). An intended action that does not exist for a step (a layer changed the chunk's length) is NaN.
 
 Frames are the clean observation (before any observation stressor), rotated 180 degrees as every backbone sees them,
 and resized by `harness.frames.resize_frame` when a size is given, the same function a backbone's `resize` option
@@ -36,13 +38,16 @@ class DemoRecorder:
         self.frames: dict[str, list[np.ndarray]] = {c: [] for c in cameras}
         self.states: list[np.ndarray] = []
         self.actions: list[np.ndarray] = []
+        self.intended: list[np.ndarray] = []
 
-    def __call__(self, obs: Observation, action: np.ndarray) -> None:
+    def __call__(self, obs: Observation, action: np.ndarray, intended: np.ndarray | None = None) -> None:
         for cam in self.cameras:
             # a copy: the frame must not change if anyone edits the observation's arrays later
             self.frames[cam].append(np.array(resize_frame(obs.images[cam], self.size), dtype=np.uint8, copy=True))
         self.states.append(np.asarray(obs.proprio, dtype=np.float32).copy())
         self.actions.append(np.asarray(action, dtype=np.float32).copy())
+        self.intended.append(np.full(7, np.nan, np.float32) if intended is None
+                             else np.asarray(intended, dtype=np.float32).copy())
 
     @property
     def steps(self) -> int:
@@ -59,6 +64,7 @@ class DemoRecorder:
                 cameras=np.array(self.cameras),
                 state=np.stack(self.states) if self.steps else np.zeros((0, 8), np.float32),
                 action=np.stack(self.actions) if self.steps else np.zeros((0, 7), np.float32),
+                intended=np.stack(self.intended) if self.steps else np.zeros((0, 7), np.float32),
                 success=np.array(bool(success)),
                 instruction=np.array(instruction),
                 size=np.array(self.size),
@@ -77,6 +83,7 @@ def load_demo(path: Path) -> dict[str, Any]:
             "frames": {c: z[f"frames_{i}"] for i, c in enumerate(cameras)},
             "state": z["state"],
             "action": z["action"],
+            "intended": z["intended"] if "intended" in z.files else None,  # None: recorded before it was kept
             "success": bool(z["success"]),
             "instruction": str(z["instruction"]),
             "size": int(z["size"]),
