@@ -6,6 +6,7 @@
 #   sets of initial scenes are disjoint, so neither the choice nor the calibration flatters the reported rates.
 #
 #   SUITE=spatial TASK=0 SIZE=64 STEPS=4000 scripts/learned_policy_recipe.sh
+#   DEMO_STRESS=action-noise DEMO_SEVERITY=2 ...   the same with DART-style demonstrations (below)
 #
 # The policy: LeRobot ACT from scratch (no pretrained weights can be downloaded here), 64x64 frames of both cameras,
 # dim_model 256 / feed-forward 1024 (19M parameters, 11M of them the ResNet-18), chunk 20, 10 actions executed per
@@ -41,9 +42,15 @@ HORIZON=(); [ -n "${MAX_STEPS:-}" ] && HORIZON=(--max-steps "$MAX_STEPS")
 slug() { printf %s "$1" | tr -c 'A-Za-z0-9-' _; }  # fresh:10@2 -> fresh_10_2: a folder per setting, never a stale one
 export HF_HUB_OFFLINE=1 HF_DATASETS_OFFLINE=1  # everything is local: a hub lookup would fail here anyway
 
+# DEMO_STRESS=action-noise DEMO_SEVERITY=2: DART-style demonstrations. The stressor pushes the robot off the expert's
+# path, the expert re-plans every step (chunk_size=1), and each frame is labelled with its own action (--label
+# intended), so the data holds the states a cloned policy drifts into together with the corrections from them.
+DEMO_ARGS=()
+[ -n "${DEMO_STRESS:-}" ] && DEMO_ARGS=(--stress "$DEMO_STRESS" --severity "${DEMO_SEVERITY:-2}" --label intended
+  --backbone-opt chunk_size=1)
 if [ ! -f "$OUT/demos/meta/info.json" ]; then
   "$H/rcrm-harness" demos --suite "$SUITE" --tasks "$TASK" --init "fresh:$DEMOS" --resize "$SIZE" --out "$OUT/demos" \
-    $( [ -d "$OUT/demos.run" ] && echo --resume )
+    "${DEMO_ARGS[@]}" $( [ -d "$OUT/demos.run" ] && echo --resume )
 fi
 # Training resumes from its last checkpoint (saved every 1000 steps) when it was stopped, or when STEPS is raised
 # past the checkpoint's step: a session that ends mid-training loses at most 1000 steps, and nothing downstream
