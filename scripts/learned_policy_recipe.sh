@@ -43,11 +43,12 @@ slug() { printf %s "$1" | tr -c 'A-Za-z0-9-' _; }  # fresh:10@2 -> fresh_10_2: a
 export HF_HUB_OFFLINE=1 HF_DATASETS_OFFLINE=1  # everything is local: a hub lookup would fail here anyway
 
 # DEMO_STRESS=action-noise DEMO_SEVERITY=2: DART-style demonstrations. The stressor pushes the robot off the expert's
-# path, the expert re-plans every step (chunk_size=1), and each frame is labelled with its own action (--label
-# intended), so the data holds the states a cloned policy drifts into together with the corrections from them.
+# path, and each frame is labelled with the expert's own action (--label intended), so the data holds the states a
+# cloned policy drifts into together with the expert's way back. The expert re-plans every 8 steps (its chunk): it
+# fails task 0 with a shorter chunk, whose phase timers count chunks (docs/learned-policy.md), so the labels within
+# a chunk are its plan from the last query, not a correction of every step.
 DEMO_ARGS=()
-[ -n "${DEMO_STRESS:-}" ] && DEMO_ARGS=(--stress "$DEMO_STRESS" --severity "${DEMO_SEVERITY:-2}" --label intended
-  --backbone-opt chunk_size=1)
+[ -n "${DEMO_STRESS:-}" ] && DEMO_ARGS=(--stress "$DEMO_STRESS" --severity "${DEMO_SEVERITY:-2}" --label intended)
 if [ ! -f "$OUT/demos/meta/info.json" ]; then
   "$H/rcrm-harness" demos --suite "$SUITE" --tasks "$TASK" --init "fresh:$DEMOS" --resize "$SIZE" --out "$OUT/demos" \
     "${DEMO_ARGS[@]}" $( [ -d "$OUT/demos.run" ] && echo --resume )

@@ -10,9 +10,9 @@ disjoint from the official 50 init states (fresh placements, `--init fresh:N`), 
 evaluated on states it never saw; `--stress` adds stressors (sim stressors make augmented data).
 
 `--label intended` labels each frame with the demonstrator's own action for that step instead of the action the
-simulator received. Under an action stressor (e.g. `--stress action-noise --severity 2`, with a demonstrator that
-re-plans every step, `--backbone-opt chunk_size=1`) that is DART-style data: the noise carries the robot off the
-expert's path, and the labels are the expert's corrections from there, the states a cloned policy drifts into.
+simulator received. Under an action stressor (e.g. `--stress action-noise --severity 2`) that is DART-style data:
+the noise carries the robot off the expert's path, into the states a cloned policy drifts into, and the labels are
+what the expert planned from there (re-planned at each of its queries).
 Without an action stressor both labels are the same actions. The run keeps both, so `--resume` re-exports with
 either label without running an episode again.
 """

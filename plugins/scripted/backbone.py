@@ -27,7 +27,10 @@ HISTORY_KEPT = 16  # phases of the last skill kept in a record's backbone_report
 
 @dataclass(frozen=True)
 class ScriptedParams:
-    chunk_size: int = chunk_size_param(8, hi=32, help="actions per query, executed open loop (OFT: 8)")
+    # The skills' phase timers count queries (a grasp closes for 2 of them), tuned at 8 actions a query: a shorter
+    # chunk shortens every phase. Measured: task 0 of LIBERO-Spatial fails all 4 of 4 fresh placements at 1, 2 and 4.
+    chunk_size: int = chunk_size_param(8, hi=32, help="actions per query, executed open loop (OFT: 8); the skills' "
+                                       "phase timers are tuned at 8, and spatial task 0 fails at 1, 2 or 4")
 
 
 class Scripted(Backbone):
