@@ -63,7 +63,7 @@ def export(records: list[EpisodeRecord], run_dir: Path, out: Path, *, size: int,
 
     `label` is what a frame's `action` is: `executed` (what the simulator received) or `intended` (the demonstrator's
     own action for that step, before any action stressor: DART-style data, where the stressor moves the states and
-    the labels stay the expert's corrections). Raises ValueError before anything is written when an episode to keep
+    the labels stay what the expert planned from them). Raises ValueError before anything is written when an episode to keep
     has no intended action for some step."""
     import datasets
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
