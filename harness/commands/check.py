@@ -50,7 +50,7 @@ def main(args: argparse.Namespace) -> int:
         raise UsageError("say what to check: add --non-regression")
     if not 0 <= args.margin < 1:
         raise UsageError(f"--margin {args.margin}: must be in [0, 1) (a difference in success rate)")
-    if len(set(map(_same_path, args.runs))) < len(args.runs):
+    if len(set(map(os.path.realpath, args.runs))) < len(args.runs):
         raise UsageError("a RUN_DIR is named twice: its pairs would count twice; name each run once")
     try:
         runs = [load_run(d, margin=args.margin, with_summary=len(args.runs) == 1) for d in args.runs]
@@ -71,10 +71,6 @@ def main(args: argparse.Namespace) -> int:
     ni = paired["non_inferiority"]
     print(verdict_line(ni, args.condition, runs=len(runs)))
     return VERDICT_EXIT_CODES[ni["verdict"]]
-
-
-def _same_path(directory: str) -> str:
-    return os.path.realpath(directory)
 
 
 def _condition_entry(summary: dict[str, Any], name: str, condition: str) -> dict[str, Any]:
