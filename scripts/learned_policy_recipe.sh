@@ -27,7 +27,7 @@
 # success on official init states EVAL_INITS (the policy never saw them), every stress family at severity 3 on
 # STRESS_INITS, and severity sweeps of obs-noise, visual-patch, sim-camera and the action preset on SWEEP_INITS; all
 # paired, unguarded vs RCRM-guarded, the guard calibrated on fresh placements of this checkpoint. Tables:
-#   E=$OUT/eval/STEP-cal_fresh_10_1; python scripts/stress_table.py $E/clean $E/s3/* $E/sweep/*
+#   E=$OUT/eval/STEP-cal_fresh_10_1; python scripts/stress_table.py $E/clean $E/s3/* $E/sweep*/*
 set -euo pipefail
 cd "$(dirname "$0")/.."
 H=.venv/bin
@@ -115,9 +115,12 @@ FAMILIES="${FAMILIES:-action action-noise action-burst gripper-flip action-bias 
 obs-noise obs-blur obs-brightness obs-fog proprio-noise visual-patch lang-suffix lang-paraphrase lang-blank \
 sim-camera sim-light sim-joints sim-objects}"
 for f in $FAMILIES; do paired "$EVAL/s3/$f" --init "$STRESS_INITS" --stress "$f" --severity 3; done
-# Severity sweeps (severity 3 is in s3/): SWEEP_SEVERITIES, e.g. 1-5, or 1,5 beside s3/.
+# Severity sweeps (severity 3 is in s3/): SWEEP_SEVERITIES, e.g. 1-5, or 1,5 beside s3/. The default (1,2,4,5) goes
+# to sweep/, any other setting to sweep-SEVERITIES/ (1,5 -> sweep-1_5/): paired() skips a run whose summary exists,
+# so a folder shared by two settings would silently keep the first one's severities.
+SWEEP_DIR="$EVAL/sweep${SWEEP_SEVERITIES:+-$(slug "$SWEEP_SEVERITIES")}"
 for f in ${SWEEP_FAMILIES:-obs-noise visual-patch sim-camera action}; do
-  paired "$EVAL/sweep/$f" --init "$SWEEP_INITS" --stress "$f" --severity "${SWEEP_SEVERITIES:-1,2,4,5}"
+  paired "$SWEEP_DIR/$f" --init "$SWEEP_INITS" --stress "$f" --severity "${SWEEP_SEVERITIES:-1,2,4,5}"
 done
 shopt -s nullglob  # FAMILIES=" " runs no stress stage: its globs then match nothing instead of themselves
-"$H/python" scripts/stress_table.py "$EVAL/clean" "$EVAL"/s3/* "$EVAL"/sweep/*
+"$H/python" scripts/stress_table.py "$EVAL/clean" "$EVAL"/s3/* "$EVAL"/sweep*/*
