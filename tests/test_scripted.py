@@ -47,6 +47,23 @@ def test_scripted_solves_a_real_task_through_the_cli(tmp_path, suite, task, init
     assert rec.policy_queries == -(-rec.steps // 8)  # 8-action chunks, the last one cut short by success
 
 
+def test_scripted_solves_a_task_at_one_action_a_query(tmp_path):
+    """The skills' phase timers measure steps, not queries: a grasp still closes for 16 steps when the expert
+    re-plans at every step. With timers that counted queries, `chunk_size=1` shortened every phase eightfold and
+    the expert failed task 0 on each of its first 4 fresh placements; now it solves them."""
+    out = tmp_path / "chunk1"
+    proc = run_cli(
+        "--suite", "spatial", "--tasks", "0", "--init", "fresh:2", "--backbone-opt", "chunk_size=1", "--guard", "off",
+        "--workers", "0", "--no-progress", "--out", str(out),
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    records = read_records(out / "records.jsonl")
+    assert len(records) == 2
+    for rec in records:
+        assert rec.error is None and rec.success is True
+        assert rec.policy_queries == rec.steps  # one action a query: re-planned at every step
+
+
 def test_zero_fails_with_exactly_max_steps(tmp_path):
     rec = _cli_records(tmp_path, "spatial", "zero", SPATIAL_TASK, SPATIAL_INIT)
     assert rec.error is None

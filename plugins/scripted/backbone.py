@@ -23,14 +23,14 @@ from plugins.scripted.status import Status
 
 
 HISTORY_KEPT = 16  # phases of the last skill kept in a record's backbone_report
+REFERENCE_CHUNK = 8  # actions a query executed when the skills' phase timers were tuned
 
 
 @dataclass(frozen=True)
 class ScriptedParams:
-    # The skills' phase timers count queries (a grasp closes for 2 of them), tuned at 8 actions a query: a shorter
-    # chunk shortens every phase. Measured: task 0 of LIBERO-Spatial fails all 4 of 4 fresh placements at 1, 2 and 4.
-    chunk_size: int = chunk_size_param(8, hi=32, help="actions per query, executed open loop (OFT: 8); the skills' "
-                                       "phase timers are tuned at 8, and spatial task 0 fails at 1, 2 or 4")
+    # The skills' phase timers were tuned at 8 actions a query and are kept in 8-step chunks: a query advances them
+    # by chunk_size / 8, so a phase lasts as many steps at any chunk size (8 gives the actions it always gave).
+    chunk_size: int = chunk_size_param(8, hi=32, help="actions per query, executed open loop (OFT: 8)")
 
 
 class Scripted(Backbone):
@@ -88,7 +88,7 @@ class Scripted(Backbone):
         else:
             skill = self._skills.get(goal)
             if skill is None:
-                skill = self._skills[goal] = skill_for(goal, scene, goals)
+                skill = self._skills[goal] = skill_for(goal, scene, goals, pace=self.params.chunk_size / REFERENCE_CHUNK)
             target, self.last_status = skill.target(scene)
         return chunk(
             scene.eef_pos(), scene.eef_vel(), scene.eef_mat(), scene.eef_angvel(), target, self.params.chunk_size

@@ -4,7 +4,7 @@ approach -> descend -> close -> lift -> carry -> lower -> release -> retreat
 
 Each query first checks the phase against the real state (a grasp that slipped sends the hand back to `approach`,
 an object knocked elsewhere is re-planned), then emits one chunk towards the phase's target. The only memory is
-the phase, how many chunks it has lasted, and the number of grasp attempts; all of it lives on this object, which
+the phase, how long it has lasted (in 8-step chunks), and the number of grasp attempts; all of it lives on this object, which
 the backbone rebuilds at every `reset`.
 """
 
@@ -35,7 +35,10 @@ class PickPlace:
     goal: Subgoal
     sharing: tuple[str, ...] = ()  # other objects the goal puts on the same region
     phase: str = "approach"
-    chunks_in_phase: int = 0
+    # Time in the current phase, in chunks of 8 steps (the unit its timers were tuned in): each query adds the
+    # share of such a chunk it executes (`pace`), so every phase lasts as many steps at any chunk size.
+    phase_time: float = 0.0
+    pace: float = 1.0
     attempts: int = 0
     stalls: int = 0
     extract: np.ndarray | None = None
@@ -50,13 +53,14 @@ class PickPlace:
         if phase != self.phase:
             self.history.append(phase)
             self.phase = phase
-            self.chunks_in_phase = 0
+            self.phase_time = 0.0
             self.bias = np.zeros(2)
 
     def _integrate(self, goal_xy: np.ndarray, eef: np.ndarray) -> np.ndarray:
         """Aim past a steady xy error: near its reach the arm sags sideways while it moves down, which a pure
-        proportional chunk never removes. The offset builds up over queries within one phase and is capped."""
-        self.bias = np.clip(self.bias + 0.6 * (goal_xy - eef[:2]), -0.02, 0.02)
+        proportional chunk never removes. The offset builds up over time within one phase (0.6 of the error per
+        8 steps, scaled by `pace`, so a shorter chunk integrates no faster) and is capped."""
+        self.bias = np.clip(self.bias + 0.6 * self.pace * (goal_xy - eef[:2]), -0.02, 0.02)
         return goal_xy + self.bias
 
     def _destination(self, scene: Scene) -> tuple[np.ndarray, float]:
@@ -98,7 +102,7 @@ class PickPlace:
         obj = self.goal.obj
         eef = scene.eef_pos()
         yaw_now = yaw_of(scene.eef_mat())
-        self.chunks_in_phase += 1
+        self.phase_time += self.pace
 
         if self.phase in ("extract", "lift", "carry", "lower") and not self._held(scene):
             self.attempts += 1
@@ -106,7 +110,7 @@ class PickPlace:
             self._set("regrasp")
         if self.phase == "regrasp":
             # Open where we are, then lift clear before approaching again.
-            if self.chunks_in_phase <= 1:
+            if self.phase_time < 2:
                 return Target(eef + np.array([0, 0, 0.03]), yaw_now, GRIPPER_OPEN), Status("regrasp", "opening")
             self._set("approach")
 
@@ -142,11 +146,11 @@ class PickPlace:
                 return self.target(scene)
             err = g.pos - eef
             xy_off = float(np.linalg.norm(err[:2]))
-            settled = self.chunks_in_phase > 3 and self._stalled(scene) and float(np.linalg.norm(err)) < 0.02
-            if float(np.linalg.norm(err)) < 0.008 or (abs(err[2]) < 0.012 and xy_off < 0.008 and self.chunks_in_phase > 3) or settled:
+            settled = self.phase_time >= 4 and self._stalled(scene) and float(np.linalg.norm(err)) < 0.02
+            if float(np.linalg.norm(err)) < 0.008 or (abs(err[2]) < 0.012 and xy_off < 0.008 and self.phase_time >= 4) or settled:
                 # (settled: held up a centimetre short by the object's own shape, a moka pot's lid; close there)
                 self._set("close")
-            elif self.chunks_in_phase > 1 and self._stalled(scene) and (err[2] < -0.015 or xy_off > 0.01):
+            elif self.phase_time >= 2 and self._stalled(scene) and (err[2] < -0.015 or xy_off > 0.01):
                 # Stuck on something on the way down (a rim, a wall): back up and come down again, and after
                 # two such stalls count it as a failed attempt so the plan may change.
                 self.stalls += 1
@@ -164,7 +168,7 @@ class PickPlace:
             g = self.grasp
             assert g is not None
             # Lift as soon as both fingers bite (the close command stays on while lifting), else keep closing.
-            if self.chunks_in_phase < CLOSE_CHUNKS and not (self.chunks_in_phase >= 1 and scene.grasping(obj)):
+            if self.phase_time < CLOSE_CHUNKS and not (self.phase_time >= 1 and scene.grasping(obj)):
                 return Target(g.pos, g.yaw, GRIPPER_CLOSE, vmax=0.004), Status("close")
             self.hold_offset = eef - scene.body_pos(obj)
             if not scene.grasping(obj):
@@ -180,7 +184,7 @@ class PickPlace:
             g = self.grasp
             assert g is not None and self.extract is not None
             goal = g.pos + self.extract + np.array([0.0, 0.0, 0.006])
-            if float(np.linalg.norm((goal - eef)[:2])) > 0.006 and self.chunks_in_phase < 4:
+            if float(np.linalg.norm((goal - eef)[:2])) > 0.006 and self.phase_time < 4:
                 return Target(goal, g.yaw, GRIPPER_CLOSE, vmax=0.006), Status("extract", f"shift={np.round(self.extract, 3)}")
             self._set("lift")
 
@@ -216,7 +220,7 @@ class PickPlace:
         if self.phase == "lower":
             dz = eef[2] - release_z
             # Let go once the object sits on something near the release height, or the hand cannot go lower.
-            resting = dz < 0.04 and (scene.touches_other_than_robot(obj) or (self.chunks_in_phase > 1 and self._stalled(scene)))
+            resting = dz < 0.04 and (scene.touches_other_than_robot(obj) or (self.phase_time >= 2 and self._stalled(scene)))
             if dz < 0.008 or resting:
                 self._set("release")
             else:
@@ -224,12 +228,12 @@ class PickPlace:
                 return Target(goal, yaw, GRIPPER_CLOSE, vmax=0.012 if dz > 0.04 else 0.006), Status("lower", f"dz={dz:.3f}")
 
         if self.phase == "release":
-            if self.chunks_in_phase < RELEASE_CHUNKS:
+            if self.phase_time < RELEASE_CHUNKS:
                 return Target(eef, yaw, GRIPPER_OPEN, vmax=0.002), Status("release")
             self._set("retreat")
 
         if self.phase == "retreat":
-            if self.chunks_in_phase < 2:
+            if self.phase_time < 2:
                 return Target(eef + np.array([0, 0, 0.06]), yaw, GRIPPER_OPEN), Status("retreat")
             self.attempts += 1
             self.hold_offset = None

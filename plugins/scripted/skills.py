@@ -20,9 +20,10 @@ class Skill(Protocol):
     def target(self, scene: Scene) -> tuple[Target, Status]: ...
 
 
-def skill_for(goal: Subgoal, scene: Scene, goals: Sequence[Subgoal] = ()) -> Skill:
+def skill_for(goal: Subgoal, scene: Scene, goals: Sequence[Subgoal] = (), pace: float = 1.0) -> Skill:
     """A fresh skill for `goal`, one of the task's `goals`. Open/close pick the skill by the joint behind the argument
-    (a slide is a drawer, a hinge a door); turnon/turnoff are knobs."""
+    (a slide is a drawer, a hinge a door); turnon/turnoff are knobs. `pace` is the share of an 8-step chunk that one
+    query executes (chunk size / 8): the skills' phase timers advance by it, so they measure steps, not queries."""
     if goal.is_place:
         if goal.predicate == "in" and goal.target is not None and _behind_a_door(scene, goal.target):
             raise NotImplementedError(
@@ -30,12 +31,12 @@ def skill_for(goal: Subgoal, scene: Scene, goals: Sequence[Subgoal] = ()) -> Ski
                 "down and cannot lower an object into it)"
             )
         sharing = tuple(g.obj for g in goals if g.predicate == goal.predicate and g.target == goal.target and g != goal)
-        return PickPlace(goal, sharing=sharing)
+        return PickPlace(goal, sharing=sharing, pace=pace)
     if goal.predicate in ("turnon", "turnoff"):
-        return Knob(goal)
+        return Knob(goal, pace=pace)
     if art.joint(scene, goal.obj).kind == art.HINGE:
-        return Door(goal)
-    return Drawer(goal)
+        return Door(goal, pace=pace)
+    return Drawer(goal, pace=pace)
 
 
 def _behind_a_door(scene: Scene, region: str) -> bool:
