@@ -6,7 +6,7 @@
 #   sets of initial scenes are disjoint, so neither the choice nor the calibration flatters the reported rates.
 #
 #   SUITE=spatial TASK=0 SIZE=64 STEPS=4000 scripts/learned_policy_recipe.sh
-#   DEMO_STRESS=action-noise DEMO_SEVERITY=2 ...   the same with DART-style demonstrations (below)
+#   DEMO_STRESS=action-noise DEMO_SEVERITY=2 DEMO_CHUNK=1 ...   the same with DART-style demonstrations (below)
 #
 # The policy: LeRobot ACT from scratch (no pretrained weights can be downloaded here), 64x64 frames of both cameras,
 # dim_model 256 / feed-forward 1024 (19M parameters, 11M of them the ResNet-18), chunk 20, 10 actions executed per
@@ -44,11 +44,13 @@ export HF_HUB_OFFLINE=1 HF_DATASETS_OFFLINE=1  # everything is local: a hub look
 
 # DEMO_STRESS=action-noise DEMO_SEVERITY=2: DART-style demonstrations. The stressor pushes the robot off the expert's
 # path, and each frame is labelled with the expert's own action (--label intended), so the data holds the states a
-# cloned policy drifts into together with the expert's way back. The expert re-plans every 8 steps (its chunk): it
-# fails task 0 with a shorter chunk, whose phase timers count chunks (docs/learned-policy.md), so the labels within
-# a chunk are its plan from the last query, not a correction of every step.
+# cloned policy drifts into together with the expert's way back. DEMO_CHUNK=1 makes the expert re-plan at every
+# step, so every label is its correction from the state the frame shows; by default it re-plans every 8 steps (its
+# chunk), and the labels within a chunk are its plan from the last query, which a DART build at 8 (task 0,
+# docs/learned-policy.md) could not learn from.
 DEMO_ARGS=()
 [ -n "${DEMO_STRESS:-}" ] && DEMO_ARGS=(--stress "$DEMO_STRESS" --severity "${DEMO_SEVERITY:-2}" --label intended)
+[ -n "${DEMO_CHUNK:-}" ] && DEMO_ARGS+=(--backbone-opt "chunk_size=$DEMO_CHUNK")
 if [ ! -f "$OUT/demos/meta/info.json" ]; then
   "$H/rcrm-harness" demos --suite "$SUITE" --tasks "$TASK" --init "fresh:$DEMOS" --resize "$SIZE" --out "$OUT/demos" \
     "${DEMO_ARGS[@]}" $( [ -d "$OUT/demos.run" ] && echo --resume )
