@@ -18,6 +18,7 @@ import numpy as np
 
 from plugins.scripted import articulation as art
 from plugins.scripted.control import GRIPPER_CLOSE, GRIPPER_OPEN, Target, yaw_for_finger_axis, yaw_of
+from plugins.scripted.clock import PhaseClock
 from plugins.scripted.goals import Subgoal
 from plugins.scripted.reach import approach, descend
 from plugins.scripted.scene import Scene
@@ -58,10 +59,7 @@ def slab(scene: Scene, j: art.Joint) -> Slab:
 class Door:
     goal: Subgoal
     phase: str = "approach"
-    # Time in the current phase, in chunks of 8 steps (the unit its timers were tuned in): each query adds the
-    # share of such a chunk it executes (`pace`), so every phase lasts as many steps at any chunk size.
-    phase_time: float = 0.0
-    pace: float = 1.0
+    clock: PhaseClock = field(default_factory=PhaseClock)  # time in the current phase
     history: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -73,7 +71,8 @@ class Door:
 
     def _set(self, phase: str) -> None:
         self.history.append(phase)
-        self.phase, self.phase_time = phase, 0.0
+        self.phase = phase
+        self.clock.reset()
 
     def target(self, scene: Scene) -> tuple[Target, Status]:
         j = art.joint(scene, self.goal.obj)
@@ -81,7 +80,7 @@ class Door:
         q = art.qpos(scene, j)
         s = slab(scene, j)
         eef = scene.eef_pos()
-        self.phase_time += self.pace
+        self.clock.tick()
         # A point of the door moves, per unit qpos, along axis x (point - hinge): turn = +1 counter-clockwise.
         turn = float(np.sign(art.axis(scene, j)[2]) * np.sign(aim - q))
         r = RADIUS * s.radius
@@ -101,17 +100,17 @@ class Door:
             self._set("descend")
         if self.phase == "descend":
             t = descend(scene, start, yaw, gripper=GRIPPER_CLOSE)
-            if t is not None and self.phase_time < 8:
+            if t is not None and self.clock.time < 8:
                 return t, Status("descend", note)
             self._set("push")
         if self.phase == "push":
-            if self.phase_time < PUSH_CHUNKS + 1:
+            if self.clock.time < PUSH_CHUNKS + 1:
                 ahead = min(abs(aim - q) + OVERSHOOT, LEAD)
                 goal = point(s.angle + turn * ahead, 0.0)
                 return Target(goal, yaw, GRIPPER_CLOSE, vmax=0.008), Status("push", note)
             self._set("retreat")
         if self.phase == "retreat":
-            if self.phase_time < 3:
+            if self.clock.time < 3:
                 return Target(eef + np.array([0.0, 0.0, 0.06]), yaw_of(scene.eef_mat()), GRIPPER_OPEN), Status("retreat", note)
             self._set("approach")
             return self.target(scene)

@@ -18,6 +18,7 @@ import numpy as np
 
 from plugins.scripted import articulation as art
 from plugins.scripted.control import GRIPPER_CLOSE, GRIPPER_OPEN, Target, sideways_orientation, yaw_of
+from plugins.scripted.clock import PhaseClock
 from plugins.scripted.goals import Subgoal
 from plugins.scripted.reach import approach, descend
 from plugins.scripted.scene import Scene
@@ -61,15 +62,13 @@ def handle(scene: Scene, j: art.Joint) -> Handle:
 class Drawer:
     goal: Subgoal
     phase: str = "approach"
-    # Time in the current phase, in chunks of 8 steps (the unit its timers were tuned in): each query adds the
-    # share of such a chunk it executes (`pace`), so every phase lasts as many steps at any chunk size.
-    phase_time: float = 0.0
-    pace: float = 1.0
+    clock: PhaseClock = field(default_factory=PhaseClock)  # time in the current phase
     history: list[str] = field(default_factory=list)
 
     def _set(self, phase: str) -> None:
         self.history.append(phase)
-        self.phase, self.phase_time = phase, 0.0
+        self.phase = phase
+        self.clock.reset()
 
     def _pose(self, scene: Scene, h: Handle) -> tuple[np.ndarray, np.ndarray, float, np.ndarray | None]:
         """Where the grip site goes before moving the drawer, where it comes from, and the hand's orientation.
@@ -94,7 +93,7 @@ class Drawer:
         yaw_now = yaw_of(scene.eef_mat())
         pulling = self.goal.predicate == "open"
         grip = GRIPPER_OPEN if pulling else GRIPPER_CLOSE
-        self.phase_time += self.pace
+        self.clock.tick()
         note = f"q={q:.3f} aim={aim:.3f}"
 
         pos, pre, yaw, rot = self._pose(scene, h)
@@ -105,17 +104,17 @@ class Drawer:
             self._set("descend")
         if self.phase == "descend":
             t = descend(scene, pos, yaw, gripper=grip, rot=rot)
-            if t is not None and self.phase_time < 8:
+            if t is not None and self.clock.time < 8:
                 return t, Status("descend", note)
             self._set("close" if pulling else "move")
         if self.phase == "close":
-            if self.phase_time < CLOSE_CHUNKS + 1:
+            if self.clock.time < CLOSE_CHUNKS + 1:
                 return Target(pos, yaw, GRIPPER_CLOSE, vmax=0.004, rot=rot), Status("close", note)
             self._set("move")
         if self.phase == "move":
             # A pulling hand far from where it holds the handle let go of it; a pushing one only leans on it.
             off = float(np.linalg.norm(eef - pos))
-            if self.phase_time < MOVE_CHUNKS + 1 and (off < SLIPPED or not pulling):
+            if self.clock.time < MOVE_CHUNKS + 1 and (off < SLIPPED or not pulling):
                 # The drawer moves along the slide axis by dq per unit qpos; go the rest of the way and a bit more.
                 towards = art.axis(scene, j) * np.sign(aim - q)
                 start = pos if pulling else h.centre + h.out * h.front
@@ -129,11 +128,11 @@ class Drawer:
                 return Target(goal, yaw, GRIPPER_CLOSE, vmax=vmax, rot=rot), status
             self._set("release")
         if self.phase == "release":
-            if self.phase_time < 2:
+            if self.clock.time < 2:
                 return Target(eef, yaw, GRIPPER_OPEN, vmax=0.002, rot=rot), Status("release", note)
             self._set("retreat")
         if self.phase == "retreat":
-            if self.phase_time < 3:
+            if self.clock.time < 3:
                 back = np.r_[h.out[:2] * 0.05, 0.0] if pulling else np.array([0.0, 0.0, 0.05])
                 return Target(eef + back, yaw, GRIPPER_OPEN, rot=rot), Status("retreat", note)
             self._set("approach")

@@ -16,6 +16,7 @@ import numpy as np
 
 from plugins.scripted import articulation as art
 from plugins.scripted.control import GRIPPER_CLOSE, GRIPPER_OPEN, Target, yaw_for_finger_axis, yaw_of
+from plugins.scripted.clock import PhaseClock
 from plugins.scripted.goals import Subgoal
 from plugins.scripted.grasp import ANGLES, horizontal_widths
 from plugins.scripted.reach import approach, descend
@@ -32,16 +33,14 @@ TWIST_CHUNKS = 6  # a twist that has not got there by then has slipped
 class Knob:
     goal: Subgoal
     phase: str = "approach"
-    # Time in the current phase, in chunks of 8 steps (the unit its timers were tuned in): each query adds the
-    # share of such a chunk it executes (`pace`), so every phase lasts as many steps at any chunk size.
-    phase_time: float = 0.0
-    pace: float = 1.0
+    clock: PhaseClock = field(default_factory=PhaseClock)  # time in the current phase
     yaw: float = 0.0
     history: list[str] = field(default_factory=list)
 
     def _set(self, phase: str) -> None:
         self.history.append(phase)
-        self.phase, self.phase_time = phase, 0.0
+        self.phase = phase
+        self.clock.reset()
 
     def _grip(self, scene: Scene, j: art.Joint) -> tuple[np.ndarray, float]:
         """Grip-site position on the knob's axis and the yaw that puts the fingers across its ridge."""
@@ -60,7 +59,7 @@ class Knob:
         q = art.qpos(scene, j)
         eef = scene.eef_pos()
         yaw_now = yaw_of(scene.eef_mat())
-        self.phase_time += self.pace
+        self.clock.tick()
         note = f"q={q:.3f} aim={aim:.3f}"
 
         if self.phase == "approach":
@@ -72,25 +71,25 @@ class Knob:
         if self.phase == "descend":
             pos, _ = self._grip(scene, j)
             t = descend(scene, pos, self.yaw)
-            if t is not None and self.phase_time < 8:
+            if t is not None and self.clock.time < 8:
                 return t, Status("descend", note)
             self._set("close")
         if self.phase == "close":
-            if self.phase_time < 3:
+            if self.clock.time < 3:
                 return Target(eef, self.yaw, GRIPPER_CLOSE, vmax=0.004), Status("close", note)
             self._set("twist")
         if self.phase == "twist":
-            if self.phase_time < TWIST_CHUNKS + 1:
+            if self.clock.time < TWIST_CHUNKS + 1:
                 turn = float(np.clip(aim - q, -MAX_TWIST, MAX_TWIST))
                 pos, _ = self._grip(scene, j)
                 return Target(np.r_[pos[:2], eef[2]], yaw_now + turn, GRIPPER_CLOSE, vmax=0.004), Status("twist", note)
             self._set("release")
         if self.phase == "release":
-            if self.phase_time < 2:
+            if self.clock.time < 2:
                 return Target(eef, yaw_now, GRIPPER_OPEN, vmax=0.002), Status("release", note)
             self._set("retreat")
         if self.phase == "retreat":
-            if self.phase_time < 3:
+            if self.clock.time < 3:
                 return Target(eef + np.array([0.0, 0.0, 0.05]), yaw_now, GRIPPER_OPEN), Status("retreat", note)
             self._set("approach")
             return self.target(scene)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from plugins.scripted.control import GRIPPER_CLOSE, GRIPPER_OPEN, Target, wrap, yaw_of
+from plugins.scripted.clock import PhaseClock
 from plugins.scripted.goals import Subgoal
 from plugins.scripted.grasp import Grasp, extraction_shift, plan_grasp, transit_height
 from plugins.scripted.scene import Scene
@@ -35,10 +36,7 @@ class PickPlace:
     goal: Subgoal
     sharing: tuple[str, ...] = ()  # other objects the goal puts on the same region
     phase: str = "approach"
-    # Time in the current phase, in chunks of 8 steps (the unit its timers were tuned in): each query adds the
-    # share of such a chunk it executes (`pace`), so every phase lasts as many steps at any chunk size.
-    phase_time: float = 0.0
-    pace: float = 1.0
+    clock: PhaseClock = field(default_factory=PhaseClock)  # time in the current phase
     attempts: int = 0
     stalls: int = 0
     extract: np.ndarray | None = None
@@ -53,14 +51,14 @@ class PickPlace:
         if phase != self.phase:
             self.history.append(phase)
             self.phase = phase
-            self.phase_time = 0.0
+            self.clock.reset()
             self.bias = np.zeros(2)
 
     def _integrate(self, goal_xy: np.ndarray, eef: np.ndarray) -> np.ndarray:
         """Aim past a steady xy error: near its reach the arm sags sideways while it moves down, which a pure
         proportional chunk never removes. The offset builds up over time within one phase (0.6 of the error per
         8 steps, scaled by `pace`, so a shorter chunk integrates no faster) and is capped."""
-        self.bias = np.clip(self.bias + 0.6 * self.pace * (goal_xy - eef[:2]), -0.02, 0.02)
+        self.bias = np.clip(self.bias + 0.6 * self.clock.pace * (goal_xy - eef[:2]), -0.02, 0.02)
         return goal_xy + self.bias
 
     def _destination(self, scene: Scene) -> tuple[np.ndarray, float]:
@@ -102,7 +100,7 @@ class PickPlace:
         obj = self.goal.obj
         eef = scene.eef_pos()
         yaw_now = yaw_of(scene.eef_mat())
-        self.phase_time += self.pace
+        self.clock.tick()
 
         if self.phase in ("extract", "lift", "carry", "lower") and not self._held(scene):
             self.attempts += 1
@@ -110,7 +108,7 @@ class PickPlace:
             self._set("regrasp")
         if self.phase == "regrasp":
             # Open where we are, then lift clear before approaching again.
-            if self.phase_time < 2:
+            if self.clock.time < 2:
                 return Target(eef + np.array([0, 0, 0.03]), yaw_now, GRIPPER_OPEN), Status("regrasp", "opening")
             self._set("approach")
 
@@ -146,11 +144,11 @@ class PickPlace:
                 return self.target(scene)
             err = g.pos - eef
             xy_off = float(np.linalg.norm(err[:2]))
-            settled = self.phase_time >= 4 and self._stalled(scene) and float(np.linalg.norm(err)) < 0.02
-            if float(np.linalg.norm(err)) < 0.008 or (abs(err[2]) < 0.012 and xy_off < 0.008 and self.phase_time >= 4) or settled:
+            settled = self.clock.time >= 4 and self._stalled(scene) and float(np.linalg.norm(err)) < 0.02
+            if float(np.linalg.norm(err)) < 0.008 or (abs(err[2]) < 0.012 and xy_off < 0.008 and self.clock.time >= 4) or settled:
                 # (settled: held up a centimetre short by the object's own shape, a moka pot's lid; close there)
                 self._set("close")
-            elif self.phase_time >= 2 and self._stalled(scene) and (err[2] < -0.015 or xy_off > 0.01):
+            elif self.clock.time >= 2 and self._stalled(scene) and (err[2] < -0.015 or xy_off > 0.01):
                 # Stuck on something on the way down (a rim, a wall): back up and come down again, and after
                 # two such stalls count it as a failed attempt so the plan may change.
                 self.stalls += 1
@@ -168,7 +166,7 @@ class PickPlace:
             g = self.grasp
             assert g is not None
             # Lift as soon as both fingers bite (the close command stays on while lifting), else keep closing.
-            if self.phase_time < CLOSE_CHUNKS and not (self.phase_time >= 1 and scene.grasping(obj)):
+            if self.clock.time < CLOSE_CHUNKS and not (self.clock.time >= 1 and scene.grasping(obj)):
                 return Target(g.pos, g.yaw, GRIPPER_CLOSE, vmax=0.004), Status("close")
             self.hold_offset = eef - scene.body_pos(obj)
             if not scene.grasping(obj):
@@ -184,7 +182,7 @@ class PickPlace:
             g = self.grasp
             assert g is not None and self.extract is not None
             goal = g.pos + self.extract + np.array([0.0, 0.0, 0.006])
-            if float(np.linalg.norm((goal - eef)[:2])) > 0.006 and self.phase_time < 4:
+            if float(np.linalg.norm((goal - eef)[:2])) > 0.006 and self.clock.time < 4:
                 return Target(goal, g.yaw, GRIPPER_CLOSE, vmax=0.006), Status("extract", f"shift={np.round(self.extract, 3)}")
             self._set("lift")
 
@@ -220,7 +218,7 @@ class PickPlace:
         if self.phase == "lower":
             dz = eef[2] - release_z
             # Let go once the object sits on something near the release height, or the hand cannot go lower.
-            resting = dz < 0.04 and (scene.touches_other_than_robot(obj) or (self.phase_time >= 2 and self._stalled(scene)))
+            resting = dz < 0.04 and (scene.touches_other_than_robot(obj) or (self.clock.time >= 2 and self._stalled(scene)))
             if dz < 0.008 or resting:
                 self._set("release")
             else:
@@ -228,12 +226,12 @@ class PickPlace:
                 return Target(goal, yaw, GRIPPER_CLOSE, vmax=0.012 if dz > 0.04 else 0.006), Status("lower", f"dz={dz:.3f}")
 
         if self.phase == "release":
-            if self.phase_time < RELEASE_CHUNKS:
+            if self.clock.time < RELEASE_CHUNKS:
                 return Target(eef, yaw, GRIPPER_OPEN, vmax=0.002), Status("release")
             self._set("retreat")
 
         if self.phase == "retreat":
-            if self.phase_time < 2:
+            if self.clock.time < 2:
                 return Target(eef + np.array([0, 0, 0.06]), yaw, GRIPPER_OPEN), Status("retreat")
             self.attempts += 1
             self.hold_offset = None

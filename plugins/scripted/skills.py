@@ -7,6 +7,7 @@ from typing import Protocol
 
 from plugins.scripted.control import Target
 from plugins.scripted import articulation as art
+from plugins.scripted.clock import PhaseClock
 from plugins.scripted.door import Door
 from plugins.scripted.drawer import Drawer
 from plugins.scripted.goals import Subgoal
@@ -31,12 +32,12 @@ def skill_for(goal: Subgoal, scene: Scene, goals: Sequence[Subgoal] = (), pace: 
                 "down and cannot lower an object into it)"
             )
         sharing = tuple(g.obj for g in goals if g.predicate == goal.predicate and g.target == goal.target and g != goal)
-        return PickPlace(goal, sharing=sharing, pace=pace)
+        return PickPlace(goal, sharing=sharing, clock=PhaseClock(pace))
     if goal.predicate in ("turnon", "turnoff"):
-        return Knob(goal, pace=pace)
+        return Knob(goal, clock=PhaseClock(pace))
     if art.joint(scene, goal.obj).kind == art.HINGE:
-        return Door(goal, pace=pace)
-    return Drawer(goal, pace=pace)
+        return Door(goal, clock=PhaseClock(pace))
+    return Drawer(goal, clock=PhaseClock(pace))
 
 
 def _behind_a_door(scene: Scene, region: str) -> bool:
