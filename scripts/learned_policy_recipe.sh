@@ -72,6 +72,8 @@ if [ "${LAST_STEP:-0}" -lt "$STEPS" ]; then
       --batch_size=16 --save_freq=1000 --log_freq=100 --num_workers=1 --wandb.enable=false --eval_freq=0
       --output_dir="$OUT/train")
   fi
+  # The weights depend on the thread count (float summation order), so the log names it beside the command.
+  echo "recipe: lerobot-train with OMP_NUM_THREADS=$THREADS MKL_NUM_THREADS=$THREADS, to step $STEPS" | tee -a "$OUT/train.log" >&2
   OMP_NUM_THREADS="$THREADS" MKL_NUM_THREADS="$THREADS" /usr/bin/time -v "$H/lerobot-train" "${TRAIN[@]}" \
     --steps="$STEPS" 2> >(tee -a "$OUT/train.log" >&2)
 fi
