@@ -33,8 +33,10 @@ def pairs(records: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, Any]]]
 
 def lost_pair_lines(key: str, guarded: dict[str, Any]) -> list[str]:
     rep = guarded.get("guard_report") or {}
+    step_repairs = rep.get("interventions_by", {}).get("action", 0)  # counted apart from the chunks (guard_tables)
     lines = [f"- `{key}` (task {guarded['task_id']}, init {guarded['init_index']}): "
-             f"{rep.get('interventions', 0)} interventions in {rep.get('reviewed', 0)} reviewed chunks, "
+             f"{rep.get('interventions', 0) - step_repairs} of {rep.get('reviewed', 0)} reviewed chunks changed, "
+             f"{step_repairs} single actions repaired before env.step, "
              f"{rep.get('flagged', 0)} flagged, {rep.get('kept_flagged', 0)} kept, "
              f"{rep.get('extra_queries', 0)} extra queries; steps {rep.get('intervention_steps', [])}"]
     for d in rep.get("decisions", []):

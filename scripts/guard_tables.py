@@ -43,6 +43,11 @@ def guard_counts(records: list[dict[str, Any]]) -> dict[str, float]:
     n = max(1, len(reports))
     total = {k: sum(rep.get(k, 0) for rep in reports)
              for k in ("reviewed", "flagged", "interventions", "extra_queries", "added_latency_s")}
+    # The guard counts two kinds of intervention: repairs of a reviewed chunk, and repairs of one action by the rule
+    # check just before env.step (kind "action"), which can fire at every step of a chunk. Reported apart, so that a
+    # count of interventions is never read as a share of the reviewed chunks.
+    total["step_repairs"] = sum(rep.get("interventions_by", {}).get("action", 0) for rep in reports)
+    total["chunk_interventions"] = total["interventions"] - total["step_repairs"]
     total["episodes_with_intervention"] = sum(1 for rep in reports if rep.get("interventions", 0) > 0)
     total["episodes"] = len(reports)
     total["extra_per_episode"] = total["extra_queries"] / n
@@ -77,17 +82,17 @@ def condition_row(label: str, c: dict[str, Any], records: list[dict[str, Any]]) 
     return (f"| {label} | {rate(c['arms']['unguarded'])} | {rate(c['arms']['guarded'])} | "
             f"{100 * p['difference']:+.0f} [{100 * lo:+.0f}, {100 * hi:+.0f}] ({p['interval']['method']}) | "
             f"{m['guarded_only']} / {m['unguarded_only']} | {m['p_two_sided']:.2g} | "
-            f"{g['interventions']:.0f} / {g['reviewed']:.0f} ({g['flagged']:.0f} flagged) | "
+            f"{g['chunk_interventions']:.0f} / {g['reviewed']:.0f} ({g['flagged']:.0f} flagged) | {g['step_repairs']:.0f} | "
             f"{k['unguarded_calls']:.1f} / {k['guarded_calls']:.1f} | {k['guarded_redraws']:.1f} | "
             f"{k['unguarded_oob']:.0f} / {k['guarded_oob']:.0f} | "
             f"{g['latency_per_episode']:.2f} | {wall:+.2f} |")
 
 
 HEADER = ("| condition | unguarded | guarded | difference, pp [95% interval] | guarded only / unguarded only | "
-          "McNemar p (exact, two-sided) | interventions / reviewed chunks | backbone calls / episode, unguarded / guarded | "
+          "McNemar p (exact, two-sided) | chunks changed / reviewed chunks | single actions repaired before env.step | backbone calls / episode, unguarded / guarded | "
           "channel re-draws / episode | out-of-bounds actions, unguarded / guarded | "
           "guard time s / episode | wall s / episode vs unguarded |\n"
-          "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+          "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
 
 
 def inits_of(run: Path) -> str:
