@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from guard_tables import HEADER, condition_row, inits_of, load  # noqa: E402
+from guard_tables import HEADER, condition_row, inits_of, load, step_repairs  # noqa: E402
 
 
 def pairs(records: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, Any]]]:
@@ -33,10 +33,10 @@ def pairs(records: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, Any]]]
 
 def lost_pair_lines(key: str, guarded: dict[str, Any]) -> list[str]:
     rep = guarded.get("guard_report") or {}
-    step_repairs = rep.get("interventions_by", {}).get("action", 0)  # counted apart from the chunks (guard_tables)
+    repaired = step_repairs(rep)
     lines = [f"- `{key}` (task {guarded['task_id']}, init {guarded['init_index']}): "
-             f"{rep.get('interventions', 0) - step_repairs} of {rep.get('reviewed', 0)} reviewed chunks changed, "
-             f"{step_repairs} single actions repaired before env.step, "
+             f"{rep.get('interventions', 0) - repaired} of {rep.get('reviewed', 0)} reviewed chunks changed, "
+             f"{repaired} single actions repaired before env.step, "
              f"{rep.get('flagged', 0)} flagged, {rep.get('kept_flagged', 0)} kept, "
              f"{rep.get('extra_queries', 0)} extra queries; steps {rep.get('intervention_steps', [])}"]
     for d in rep.get("decisions", []):

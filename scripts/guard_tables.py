@@ -38,15 +38,19 @@ def rate(arm: dict[str, Any]) -> str:
     return f"{arm['successes']}/{arm['episodes']} [{100 * lo:.0f}, {100 * hi:.0f}]"
 
 
+def step_repairs(rep: dict[str, Any]) -> int:
+    """Single actions one guard report repaired by the rule check just before env.step (the guard's kind "action"),
+    as opposed to reviewed chunks it changed: that check can fire at every step of a chunk."""
+    return int(rep.get("interventions_by", {}).get("action", 0))
+
+
 def guard_counts(records: list[dict[str, Any]]) -> dict[str, float]:
     reports = [r["guard_report"] for r in records if r["arm"] == "guarded" and r.get("guard_report")]
     n = max(1, len(reports))
     total = {k: sum(rep.get(k, 0) for rep in reports)
              for k in ("reviewed", "flagged", "interventions", "extra_queries", "added_latency_s")}
-    # The guard counts two kinds of intervention: repairs of a reviewed chunk, and repairs of one action by the rule
-    # check just before env.step (kind "action"), which can fire at every step of a chunk. Reported apart, so that a
-    # count of interventions is never read as a share of the reviewed chunks.
-    total["step_repairs"] = sum(rep.get("interventions_by", {}).get("action", 0) for rep in reports)
+    # Reported apart, so that a count of interventions is never read as a share of the reviewed chunks.
+    total["step_repairs"] = sum(step_repairs(rep) for rep in reports)
     total["chunk_interventions"] = total["interventions"] - total["step_repairs"]
     total["episodes_with_intervention"] = sum(1 for rep in reports if rep.get("interventions", 0) > 0)
     total["episodes"] = len(reports)
