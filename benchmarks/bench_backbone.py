@@ -11,9 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.backbone import Backbone, BackboneSpec, Observation
-from harness.hookspecs import hookimpl
-from harness.params import param
+from harness.interfaces.backbone import Backbone, BackboneSpec, Observation
+from harness.interfaces.hookspecs import hookimpl
+from harness.interfaces.params import param
 
 
 @dataclass(frozen=True)

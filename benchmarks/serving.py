@@ -52,7 +52,7 @@ def _tree_rss(pid: int) -> int:
 def run(out: Path, args: list[str], also: tuple[int, ...] = ()) -> dict:
     """One `rcrm-harness run`, its wall time, per-episode throughput and peak memory of its process tree (and of
     the trees of `also`: a server started outside the run)."""
-    from harness.records import read_records
+    from harness.results.records import read_records
 
     cmd = [sys.executable, "-m", "harness.cli", "run", "--out", str(out), "--no-progress", *args]
     started = time.perf_counter()
@@ -88,8 +88,8 @@ def serve(folder: Path, tmp: Path, *extra: str) -> tuple[subprocess.Popen, int]:
 def curve(port: int, ks: list[int], repeats: int) -> list[dict]:
     import numpy as np
 
-    from harness.backbone import EpisodeContext, Observation
-    from harness.remote import OpenPIParams, RemoteBackbone
+    from harness.interfaces.backbone import EpisodeContext, Observation
+    from harness.serving.client import OpenPIParams, RemoteBackbone
 
     rng = np.random.default_rng(0)
     clients = []

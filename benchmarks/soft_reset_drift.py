@@ -18,7 +18,7 @@ os.environ.setdefault("RCRM_HARNESS_PLUGINS", "libero_suites,builtin_backbones,b
 
 
 def episode(env, raw, init_state, steps: int, soft: bool) -> tuple[np.ndarray, np.ndarray]:
-    from harness.backbone import DUMMY_ACTION
+    from harness.interfaces.backbone import DUMMY_ACTION
 
     raw.env.hard_reset = not soft
     np.random.seed(0)
@@ -38,8 +38,8 @@ def episode(env, raw, init_state, steps: int, soft: bool) -> tuple[np.ndarray, n
 
 
 def main(suite_name: str) -> None:
-    from harness.gl import ensure_gl
-    from harness.registry import build_registry
+    from harness.infra.gl import ensure_gl
+    from harness.interfaces.registry import build_registry
 
     ensure_gl()
     suite = build_registry().get("suite", suite_name).cls()

@@ -48,7 +48,7 @@ WAIT = 10
 
 
 def _probe_micro() -> dict[str, float]:
-    from suites.libero import SUITES
+    from harness.suites.libero import SUITES
 
     suite = next(s for s in SUITES if s.name == "libero_spatial")()
     env = suite.make_env(0)
@@ -72,9 +72,9 @@ def _probe_micro() -> dict[str, float]:
 
 
 def _probe_naive(config_json: str, episodes: int) -> dict[str, Any]:
-    from harness.config import RunConfig
-    from harness.plan import EpisodeSpec
-    from harness.worker import EpisodeRunner
+    from harness.pipeline.config import RunConfig
+    from harness.pipeline.plan import EpisodeSpec
+    from harness.pipeline.worker import EpisodeRunner
 
     os.environ["RCRM_HARNESS_RESET"] = "hard"
     config = RunConfig(**json.loads(config_json), render="every-step")
@@ -92,9 +92,9 @@ def _probe_floor(config_json: str, episodes: int) -> dict[str, Any]:
     """The episodes of row 2 in one process, with the env's own clocks: time in `env.step` (physics, controller and
     the renders that were consumed, nothing else) plus the backbone's time is the floor; the episode wall time
     around it is what the harness adds (reset, observations, policy stack)."""
-    from harness.config import RunConfig
-    from harness.plan import EpisodeSpec
-    from harness.worker import EpisodeRunner
+    from harness.pipeline.config import RunConfig
+    from harness.pipeline.plan import EpisodeSpec
+    from harness.pipeline.worker import EpisodeRunner
 
     config = RunConfig(**json.loads(config_json))
     runner = EpisodeRunner(config, "floor", None)
@@ -110,9 +110,9 @@ def _probe_floor(config_json: str, episodes: int) -> dict[str, Any]:
 
 
 def _probe_memory(config_json: str, episodes: int) -> dict[str, Any]:
-    from harness.config import RunConfig
-    from harness.plan import EpisodeSpec
-    from harness.worker import EpisodeRunner
+    from harness.pipeline.config import RunConfig
+    from harness.pipeline.plan import EpisodeSpec
+    from harness.pipeline.worker import EpisodeRunner
 
     config = RunConfig(**json.loads(config_json))
     runner = EpisodeRunner(config, "memory", None)
@@ -152,9 +152,9 @@ def _config(backbone: str, opts: tuple, episodes: int, workers: int, max_steps: 
 
 
 def _harness(config_kw: dict[str, Any], env: dict[str, str] | None = None) -> dict[str, Any]:
-    from harness.config import RunConfig
-    from harness.executors import make_executor
-    from harness.plan import plan
+    from harness.pipeline.config import RunConfig
+    from harness.pipeline.executors import make_executor
+    from harness.pipeline.plan import plan
 
     config = RunConfig(**config_kw)
     saved = {k: os.environ.get(k) for k in (env or {})}
@@ -207,7 +207,7 @@ def main() -> int:
     p.add_argument("--max-steps", type=int, default=None, help="policy steps per episode (default: the suite's 220)")
     p.add_argument("--skip", default="", help="comma list of rows to skip: naive,split,memory")
     args, rest = p.parse_known_args()
-    from harness.gl import ensure_gl
+    from harness.infra.gl import ensure_gl
 
     ensure_gl()
     if args.probe:

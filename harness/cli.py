@@ -4,7 +4,7 @@
     rcrm-harness list                                            # suites, backbones, stressors, guards, commands, plugins
 
 Each core subcommand lives in `harness/commands/<name>.py` with `add_parser(subparsers)` and `main(args) -> int`. A
-plugin adds commands of its own through the `register_commands` hook (`harness.command`): RCRM-Guard's `rest`.
+plugin adds commands of its own through the `register_commands` hook (`harness.interfaces.command`): RCRM-Guard's `rest`.
 Bad input exits 2 with one line naming the fix; nothing is written before the input has been checked.
 """
 
@@ -17,7 +17,7 @@ import sys
 import harness
 from harness.errors import UsageError
 
-from harness.command import CORE_COMMANDS
+from harness.interfaces.command import CORE_COMMANDS
 
 
 class _Parser(argparse.ArgumentParser):
@@ -47,7 +47,7 @@ def build_parser(plugin_args: tuple[str, ...] = (), command: str | None = None) 
             module.add_parser(sub)
     if command in CORE_COMMANDS or command == "--version":
         return parser
-    from harness.registry import build_registry
+    from harness.interfaces.registry import build_registry
 
     registry = build_registry(plugin_args)
     failed = []

@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.backbone import DUMMY_ACTION, Backbone, BackboneSpec, EpisodeContext, Observation, chunk_size_param
-from harness.params import param
-from harness.rng import keyed_generator
+from harness.interfaces.backbone import DUMMY_ACTION, Backbone, BackboneSpec, EpisodeContext, Observation, chunk_size_param
+from harness.interfaces.params import param
+from harness.infra.rng import keyed_generator
 
 
 class Zero(Backbone):

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from harness.hookspecs import hookimpl
-from harness.remote import RemoteBackbone
-from plugins.baselines import RandomActions, Zero
+from harness.interfaces.hookspecs import hookimpl
+from harness.plugins.baselines import RandomActions, Zero
 # Learned policies: these modules import no torch until a backbone is loaded, so `list` stays fast without extras.
-from plugins.lerobot import LeRobotPolicy
-from plugins.openvla_oft import OpenVLAOFT
-from plugins.replay import Replay
-from plugins.scripted import Scripted
+from harness.plugins.lerobot import LeRobotPolicy
+from harness.plugins.openpi import OpenPI
+from harness.plugins.openvla_oft import OpenVLAOFT
+from harness.plugins.replay import Replay
+from harness.plugins.scripted import Scripted
 
 
 @hookimpl
@@ -20,4 +20,4 @@ def register_backbones(register) -> None:
     register(Replay)
     register(LeRobotPolicy)
     register(OpenVLAOFT)
-    register(RemoteBackbone)
+    register(OpenPI)

@@ -7,9 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation, chunk_size_param
+from harness.interfaces.backbone import Backbone, BackboneSpec, EpisodeContext, Observation, chunk_size_param
 from harness.errors import UsageError
-from harness.params import param
+from harness.interfaces.params import param
 
 
 @dataclass(frozen=True)

@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from safetensors.torch import save_file
 
-    from plugins.checkpoint import folder_digest
+    from harness.infra.checkpoint import folder_digest
 
     tmp = args.out.with_name(args.out.name + ".partial")
     shutil.rmtree(tmp, ignore_errors=True)

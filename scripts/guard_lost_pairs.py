@@ -57,7 +57,7 @@ def lost_pair_lines(key: str, guarded: dict[str, Any]) -> list[str]:
 
 def false_alarm_of(run: Path) -> float:
     """The run's guard `false_alarm` (its manifest's guard options, else the guard's default)."""
-    from harness.guard.rcrm.params import RcrmParams
+    from harness.plugins.rcrm.params import RcrmParams
 
     opts = json.loads((run / "manifest.json").read_text())["protocol"].get("guard_opts") or {}
     return float(opts.get("false_alarm", RcrmParams().false_alarm))

@@ -1,24 +1,39 @@
 #!/usr/bin/env bash
-# Same commands, two commits, same results? A paired stressed run (both arms, RCRM-Guard) and a calibration run,
-# each from a clean export of the commit, compared with scripts/same_results.py (timings left out).
+# Same commands, two commits, same results? From each commit, installed on its own (`pip install --no-deps --target`,
+# so each run loads that commit's modules and its own entry points, whatever the layout): a paired stressed run
+# (both arms, RCRM-Guard), a calibration run and one `rest` round, compared with scripts/same_results.py (timings and
+# provenance left out).
 #   scripts/house_identity.sh OLD_REV NEW_REV [WORK_DIR]
+# TASKS and INIT choose the episodes (default 0-9 and 0-1: 20 pairs); WORKERS the worker processes (default 1);
+# ONLY=OLD_REV produces one commit's results without comparing (to run the two sides at different times).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OLD=$1; NEW=$2; WORK="${3:-/tmp/house-identity}"
-PY="$(pwd)/.venv/bin/python"
+PY="${PY:-$(pwd)/.venv/bin/python}"
+TASKS="${TASKS:-0-9}"; INIT="${INIT:-0-1}"; FRESH="${FRESH:-fresh:2}"; WORKERS="${WORKERS:-1}"
 export RCRM_HARNESS_PLUGINS=libero_suites,builtin_backbones,builtin_stressors,builtin_guards HF_HUB_OFFLINE=1
-for rev in "$OLD" "$NEW"; do
-  src="$WORK/src-$rev"; out="$WORK/out-$rev"
+cli=(-c 'import sys; from harness.cli import main; sys.exit(main())')
+produce() {
+  local rev=$1 src="$WORK/src-$1" site="$WORK/site-$1" out="$WORK/out-$1"
   [ -d "$src" ] || { mkdir -p "$src"; git archive "$rev" | tar -x -C "$src"; }
+  [ -d "$site" ] || "$PY" -m pip install -q --no-deps --no-build-isolation --target "$site" "$src" > /dev/null
   mkdir -p "$out"
-  (cd "$src" && export PYTHONPATH="$src" && \
-   [ -f "$out/paired/summary.json" ] || "$PY" -c 'import sys; from harness.cli import main; sys.exit(main())' run \
-     --suite spatial --tasks 0 --init 0-1 --stress action-noise --severity 3 --guard on --workers 1 --no-progress \
-     --out "$out/paired" > "$out/paired.log" 2>&1
-   [ -f "$out/calibration.json" ] || "$PY" -c 'import sys; from harness.cli import main; sys.exit(main())' calibrate \
-     --suite spatial --tasks 0 --init fresh:2 --workers 1 --no-progress --out "$out/calibration.json" \
-     > "$out/calibration.log" 2>&1)
-done
+  # From $out, not $src: the export's own folders must not shadow what its install put under one namespace.
+  (cd "$out" && export PYTHONPATH="$site" && \
+   { [ -f paired/summary.json ] || "$PY" "${cli[@]}" run --suite spatial --tasks "$TASKS" --init "$INIT" \
+       --stress action-noise --severity 3 --guard on --workers "$WORKERS" --no-progress --out paired \
+       > paired.log 2>&1; } && \
+   { [ -f calibration.json ] || "$PY" "${cli[@]}" calibrate --suite spatial --tasks "$TASKS" --init "$FRESH" \
+       --workers "$WORKERS" --no-progress --out calibration.json > calibration.log 2>&1; } && \
+   { [ -f rest/rest.json ] || "$PY" "${cli[@]}" rest --suite spatial --tasks "$TASKS" --init "$FRESH" \
+       --stress action-noise --severity 3 --rounds 1 --workers "$WORKERS" --no-progress --out rest \
+       > rest.log 2>&1; })
+}
+if [ -n "${ONLY:-}" ]; then produce "$ONLY"; exit 0; fi
+produce "$OLD"; produce "$NEW"
 echo "$OLD -> $NEW"
-"$PY" scripts/same_results.py "$WORK/out-$OLD/paired" "$WORK/out-$NEW/paired"
-"$PY" scripts/same_results.py "$WORK/out-$OLD/calibration.json" "$WORK/out-$NEW/calibration.json"
+status=0
+for what in paired calibration.json rest; do
+  "$PY" scripts/same_results.py "$WORK/out-$OLD/$what" "$WORK/out-$NEW/$what" || status=1
+done
+exit $status

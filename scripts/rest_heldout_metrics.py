@@ -3,9 +3,9 @@
     python scripts/rest_heldout_metrics.py RUN_DIR MODEL_DIR [MODEL_DIR ...]
 
 RUN_DIR must be a run with RCRM-Guard's `record` variant (its reports keep every query's inputs); its guarded
-episodes are turned into transitions and labels exactly as `rest` does (`harness.guard.rcrm.rest.collect`, `harness.guard.rcrm.rest.labels`,
+episodes are turned into transitions and labels exactly as `rest` does (`harness.plugins.rcrm.rest.collect`, `harness.plugins.rcrm.rest.labels`,
 fresh context statistics), and each model folder's `neural.npz` / `value.npz` is scored on them with the metrics of
-the model card (`harness.guard.rcrm.rest.fitting`): Brier score of rho against the episode outcome (and the Brier score of the
+the model card (`harness.plugins.rcrm.rest.fitting`): Brier score of rho against the episode outcome (and the Brier score of the
 held-out failure rate itself, the constant to beat), expected calibration error (10 bins), AUC, and V's pairwise
 ranking accuracy within a context. One JSON line per model folder.
 """
@@ -18,12 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.guard.rcrm.mlp import load_model
-from harness.records import read_records
-from harness.guard.rcrm.rest.collect import transitions_of
-from harness.guard.rcrm.rest.fitting import auc, brier, expected_calibration_error, pairwise_ranking_accuracy
-from harness.guard.rcrm.rest.labels import label
-from harness.runner import final_records
+from harness.plugins.rcrm.mlp import load_model
+from harness.results.records import read_records
+from harness.plugins.rcrm.rest.collect import transitions_of
+from harness.plugins.rcrm.rest.fitting import auc, brier, expected_calibration_error, pairwise_ranking_accuracy
+from harness.plugins.rcrm.rest.labels import label
+from harness.pipeline.plan import final_records
 
 
 def main(argv: list[str]) -> int:

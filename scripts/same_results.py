@@ -1,9 +1,12 @@
 """Are two runs' results the same, byte for byte, once what measures time is left out?
 
-    python scripts/same_results.py OLD NEW        # two run directories, or two calibration .json files
+    python scripts/same_results.py OLD NEW        # two run directories, two calibration .json files, or two
+                                                  # `rest --out` folders
 
 Run directories: every line of records.jsonl and summary.json; calibration files: the whole JSON but its three
-provenance keys (`created`, `run_dir`, `command`: when and where it was made). Left out everywhere: keys with a unit of
+provenance keys (`created`, `run_dir`, `command`: when and where it was made); `rest` folders: each round's run
+directory as above, each round's model card (but its `command`), every array of its models (dtype, shape and a
+digest of the bytes), and rest.json with each round's `models` folder reduced to its name. Left out everywhere: keys with a unit of
 time among their words (`wall_s`, `wall_s_mean`, `round_trip_ms`: wall clock), and nothing else, so the two runs must have the same `--out` basename (the run id
 is in every record). Prints `identical` and exits 0, or the first difference and exits 1.
 """
@@ -32,7 +35,33 @@ def untimed(value: Any) -> Any:
     return value
 
 
+def model_lines(folder: Path) -> list[dict[str, Any]]:
+    import hashlib
+
+    import numpy as np
+
+    lines: list[dict[str, Any]] = []
+    card = folder / "model_card.json"
+    if card.exists():
+        lines.append({k: v for k, v in json.loads(card.read_text()).items() if k not in PROVENANCE})
+    for npz in sorted(folder.glob("*.npz")):
+        with np.load(npz) as arrays:
+            lines.append({"file": npz.name, "arrays": {k: [str(arrays[k].dtype), list(arrays[k].shape),
+                                                           hashlib.sha256(arrays[k].tobytes()).hexdigest()]
+                                                       for k in sorted(arrays.files)}})
+    return lines
+
+
 def canonical(path: Path) -> list[str]:
+    if path.is_dir() and (path / "rest.json").exists():
+        document = json.loads((path / "rest.json").read_text())
+        for r in document.get("rounds", []):
+            r["models"] = Path(r["models"]).name
+        out = [json.dumps(untimed(document), sort_keys=True)]
+        for run in sorted(path.glob("round-*.run")):
+            out += canonical(run)
+            out += [json.dumps(untimed(x), sort_keys=True) for x in model_lines(run.with_suffix(""))]
+        return out
     if path.is_dir():
         lines = [json.loads(x) for x in (path / "records.jsonl").read_text().splitlines() if x.strip()]
         lines.append(json.loads((path / "summary.json").read_text()))

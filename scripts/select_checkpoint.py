@@ -54,7 +54,7 @@ def setting(manifest: dict[str, Any]) -> dict[str, Any]:
 
 def candidate(run: Path) -> tuple[Candidate, dict[str, Any]]:
     from harness.report.data import load_run
-    from harness.stats import wilson
+    from harness.results.stats import wilson
 
     data = load_run(run, with_summary=False)
     config = data.manifest.get("config", {})

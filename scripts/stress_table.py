@@ -27,7 +27,7 @@ def load_run(run: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
 
 
 def label_of(stress_id: str, entry: dict[str, Any]) -> str:
-    from harness.reach import DOES_NOT_REACH
+    from harness.interfaces.reach import DOES_NOT_REACH
 
     reach = entry.get("reach") or {}
     note = " (does not reach this backbone)" if reach.get("status") == DOES_NOT_REACH else ""

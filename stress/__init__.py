@@ -1,1 +1,1 @@
-"""Stressors: the built-in stressors (their channel bases are `harness.stressor`; `stress.base` re-exports them)."""
+"""Stressors: the built-in stressors (their channel bases are `harness.interfaces.stressor`; `harness.stress.base` re-exports them)."""

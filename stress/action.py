@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.params import param
-from stress.action_common import ARM_AXES, GRIPPER, StepActionStressor
-from harness.stressor import severity_table
+from harness.interfaces.params import param
+from harness.stress.action_common import ARM_AXES, GRIPPER, StepActionStressor
+from harness.interfaces.stressor import severity_table
 
 
 @dataclass(frozen=True)

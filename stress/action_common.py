@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from harness.backbone import DUMMY_ACTION
-from harness.policy import Query
-from harness.stressor import ActionStressor
+from harness.interfaces.backbone import DUMMY_ACTION
+from harness.interfaces.policy import Query
+from harness.interfaces.stressor import ActionStressor
 
 LOW, HIGH = -1.0, 1.0
 ARM_AXES = (0, 1, 2, 3, 4, 5)

@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from harness.params import param
-from harness.policy import Query
-from stress.action import (
+from harness.interfaces.params import param
+from harness.interfaces.policy import Query
+from harness.stress.action import (
     ActionBurst,
     ActionDrop,
     ActionNoise,
@@ -30,9 +30,9 @@ from stress.action import (
     GripperFlip,
     NoiseParams,
 )
-from stress.action_common import ARM_AXES, deliver
-from stress.action_systematic import ActionBias, ActionDelay, ActionScale, BiasParams, DelayParams, ScaleParams
-from harness.stressor import ActionStressor, severity_table
+from harness.stress.action_common import ARM_AXES, deliver
+from harness.stress.action_systematic import ActionBias, ActionDelay, ActionScale, BiasParams, DelayParams, ScaleParams
+from harness.interfaces.stressor import ActionStressor, severity_table
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
-"""The stressor interface lives in `harness.stressor`, beside the other extension interfaces; this module keeps the
-old import path working for stressor plugins written against it (`from stress.base import ActionStressor`)."""
+"""The stressor interface lives in `harness.interfaces.stressor`, beside the other extension interfaces; this module keeps the
+old import path working for stressor plugins written against it (`from harness.stress.base import ActionStressor`)."""
 
-from harness.stressor import (  # noqa: F401 - re-exported
+from harness.interfaces.stressor import (  # noqa: F401 - re-exported
     CHANNEL_BASES,
     CHANNELS,
     SEVERITIES,

@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-from harness.hookspecs import hookimpl
-from stress.action import ActionBurst, ActionDrop, ActionNoise, GripperFlip
-from stress.action_preset import ActionPreset
-from stress.action_systematic import ActionBias, ActionDelay, ActionScale
-from stress.language import BlankInstruction, DistractorSuffix, Paraphrase
-from stress.observation import Blur, BrightnessContrast, Fog, PixelNoise, ProprioNoise
-from stress.patch import VisualPatch
-from stress.sim_layout import JointOffset, ObjectShift
-from stress.sim_scene import CameraShift, LightChange
+from harness.interfaces.hookspecs import hookimpl
+from harness.stress.action import ActionBurst, ActionDrop, ActionNoise, GripperFlip
+from harness.stress.action_preset import ActionPreset
+from harness.stress.action_systematic import ActionBias, ActionDelay, ActionScale
+from harness.stress.language import BlankInstruction, DistractorSuffix, Paraphrase
+from harness.stress.observation import Blur, BrightnessContrast, Fog, PixelNoise, ProprioNoise
+from harness.stress.patch import VisualPatch
+from harness.stress.sim_layout import JointOffset, ObjectShift
+from harness.stress.sim_scene import CameraShift, LightChange
 
 BUILTIN_STRESSORS = (
     # action channel

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.params import param
-from harness.stressor import InstructionStressor, severity_table
+from harness.interfaces.params import param
+from harness.interfaces.stressor import InstructionStressor, severity_table
 
 # Increasingly misleading: from harmless chatter to a competing goal in the same scene vocabulary.
 SUFFIXES = (

@@ -11,13 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.backbone import Observation
-from harness.params import param
-from harness.policy import Query
-from harness.proprio import proprio_from_robot
-from harness.stressor import ObservationStressor, severity_table
-from stress.observation_common import ImageStressor, camera_param, to_uint8
-from stress.sim_common import axis_angle_quat, quat_mul
+from harness.interfaces.backbone import Observation
+from harness.interfaces.params import param
+from harness.interfaces.policy import Query
+from harness.infra.proprio import proprio_from_robot
+from harness.interfaces.stressor import ObservationStressor, severity_table
+from harness.stress.observation_common import ImageStressor, camera_param, to_uint8
+from harness.stress.sim_common import axis_angle_quat, quat_mul
 
 
 @dataclass(frozen=True)

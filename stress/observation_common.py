@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from harness.backbone import CAMERAS, Observation
-from harness.params import param
-from harness.policy import Query
-from harness.reach import camera_inputs
-from harness.stressor import ObservationStressor
+from harness.interfaces.backbone import CAMERAS, Observation
+from harness.interfaces.params import param
+from harness.interfaces.policy import Query
+from harness.interfaces.reach import camera_inputs
+from harness.interfaces.stressor import ObservationStressor
 
 CAMERA_CHOICES = (*CAMERAS, "both")
 

@@ -7,10 +7,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.params import param
-from harness.rng import keyed_generator
-from harness.stressor import severity_table
-from stress.observation_common import ImageStressor, camera_param
+from harness.interfaces.params import param
+from harness.infra.rng import keyed_generator
+from harness.interfaces.stressor import severity_table
+from harness.stress.observation_common import ImageStressor, camera_param
 
 
 @dataclass(frozen=True)

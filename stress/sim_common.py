@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.stressor import SimStressor
+from harness.interfaces.stressor import SimStressor
 
 
 def object_id(model: Any, kind: str, name: str) -> int:

@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from harness.params import param
-from harness.stressor import severity_table
-from stress.sim_common import RecordingSimStressor, body_name, contact_depths, forward, new_penetration, object_id
+from harness.interfaces.params import param
+from harness.interfaces.stressor import severity_table
+from harness.stress.sim_common import RecordingSimStressor, body_name, contact_depths, forward, new_penetration, object_id
 
 FREE_JOINT = 0  # mujoco.mjtJoint.mjJNT_FREE
 

@@ -11,11 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.backbone import CAMERAS
-from harness.params import param
-from harness.reach import camera_inputs
-from harness.stressor import severity_table
-from stress.sim_common import RecordingSimStressor, axis_angle_quat, object_id, quat_mul, rotate, unit_vector
+from harness.interfaces.backbone import CAMERAS
+from harness.interfaces.params import param
+from harness.interfaces.reach import camera_inputs
+from harness.interfaces.stressor import severity_table
+from harness.stress.sim_common import RecordingSimStressor, axis_angle_quat, object_id, quat_mul, rotate, unit_vector
 
 
 @dataclass(frozen=True)

@@ -16,10 +16,10 @@ from typing import ClassVar
 
 import numpy as np
 
-from harness.hookspecs import hookimpl
-from harness.suite import Suite, TaskInfo
-from suites.libero_config import ensure_libero_config
-from suites.libero_env import LiberoTaskEnv
+from harness.interfaces.hookspecs import hookimpl
+from harness.interfaces.suite import Suite, TaskInfo
+from harness.suites.libero_config import ensure_libero_config
+from harness.suites.libero_env import LiberoTaskEnv
 
 OFT_SOURCE = "OpenVLA-OFT experiments/robot/libero/run_libero_eval.py"
 

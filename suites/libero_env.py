@@ -1,10 +1,10 @@
-"""One LIBERO task environment, built exactly as OpenVLA-OFT's evaluation builds it, behind `harness.env.TaskEnv`.
+"""One LIBERO task environment, built exactly as OpenVLA-OFT's evaluation builds it, behind `harness.interfaces.env.TaskEnv`.
 
 Two things make it fast without changing a single bit of what a backbone receives (see `tests/test_render.py`):
-- cameras are rendered on demand (`suites.lazy_cameras`): only the cameras someone will read, only at the steps
+- cameras are rendered on demand (`harness.suites.lazy_cameras`): only the cameras someone will read, only at the steps
   whose observation is read, at the very simulator substep robosuite renders at;
 - the reset is the official hard reset without the model recompilation and GL context rebuild
-  (`suites.libero_reset.fast_reset`), with every model field restored from a snapshot so sim stressors' edits end
+  (`harness.suites.libero_reset.fast_reset`), with every model field restored from a snapshot so sim stressors' edits end
   with their episode, and with NumPy's global generator put where the official loop would have it for this init
   state (LIBERO draws fixture placements from it at every reset).
 
@@ -21,11 +21,11 @@ from typing import Any
 
 import numpy as np
 
-from harness.backbone import CAMERAS, Observation, PrivilegedView
-from harness.init_source import FreshPlacement
-from harness.proprio import proprio_from_robot
-from suites.lazy_cameras import OnDemandCameras
-from suites.libero_reset import (
+from harness.interfaces.backbone import CAMERAS, Observation, PrivilegedView
+from harness.infra.init_source import FreshPlacement
+from harness.infra.proprio import proprio_from_robot
+from harness.suites.lazy_cameras import OnDemandCameras
+from harness.suites.libero_reset import (
     RESET_MODES,
     OfficialRngCursor,
     construct,

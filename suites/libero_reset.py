@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from suites.model_snapshot import ModelSnapshot, is_gl_resident
+from harness.suites.model_snapshot import ModelSnapshot, is_gl_resident
 
 RESET_MODES = ("fast", "hard")
 
@@ -42,7 +42,7 @@ def construct(bddl_file: str, camera_size: int) -> tuple[Any, ModelSnapshot, str
     from libero.libero.envs import OffScreenRenderEnv
     from robosuite.environments.base import MujocoEnv
 
-    from suites.compiled_models import install
+    from harness.suites.compiled_models import install
 
     install()  # the scene's compiled model from the disk cache when this XML was compiled before (~2 s less)
 

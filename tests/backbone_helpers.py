@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from harness.backbone import DUMMY_ACTION, Observation
+from harness.interfaces.backbone import DUMMY_ACTION, Observation
 
 CAMERAS = ("agentview", "robot0_eye_in_hand")
 

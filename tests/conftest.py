@@ -16,7 +16,7 @@ import pytest
 BUILTIN_PLUGINS = "libero_suites,builtin_backbones,builtin_stressors,builtin_guards"
 os.environ["RCRM_HARNESS_PLUGINS"] = BUILTIN_PLUGINS
 
-from harness.gl import ensure_gl  # noqa: E402
+from harness.infra.gl import ensure_gl  # noqa: E402
 
 ensure_gl()
 
@@ -40,6 +40,6 @@ def run_cli(*args: str, cwd: Path | None = None, env: dict[str, str] | None = No
 
 @pytest.fixture(scope="session")
 def spatial_suite():
-    from harness.registry import build_registry
+    from harness.interfaces.registry import build_registry
 
     return build_registry().get("suite", "spatial").cls()

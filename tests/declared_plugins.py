@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from harness.backbone import DUMMY_ACTION, Backbone, BackboneSpec, Observation
-from harness.hookspecs import hookimpl
-from harness.policy import Query
-from harness.stressor import ObservationStressor, severity_table
+from harness.interfaces.backbone import DUMMY_ACTION, Backbone, BackboneSpec, Observation
+from harness.interfaces.hookspecs import hookimpl
+from harness.interfaces.policy import Query
+from harness.interfaces.stressor import ObservationStressor, severity_table
 
 
 class WristOnly(Backbone):

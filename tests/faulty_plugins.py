@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.backbone import DUMMY_ACTION, Backbone, BackboneSpec, EpisodeContext, Observation
-from harness.hookspecs import hookimpl
-from harness.params import param
+from harness.interfaces.backbone import DUMMY_ACTION, Backbone, BackboneSpec, EpisodeContext, Observation
+from harness.interfaces.hookspecs import hookimpl
+from harness.interfaces.params import param
 
 
 @dataclass(frozen=True)

@@ -10,14 +10,14 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from harness.backbone import EpisodeContext, Observation
-from harness.guard.rcrm import RcrmGuard
-from harness.guard.rcrm.calibration import KIND, SCHEMA_VERSION
-from harness.guard.rcrm.channels import neural_inputs
-from harness.guard.rcrm.features import History, compute
-from harness.guard.rcrm.params import RcrmParams
-from harness.params import parse_params
-from harness.rng import keyed_generator
+from harness.interfaces.backbone import EpisodeContext, Observation
+from harness.plugins.rcrm import RcrmGuard
+from harness.plugins.rcrm.calibration import KIND, SCHEMA_VERSION
+from harness.plugins.rcrm.channels import neural_inputs
+from harness.plugins.rcrm.features import History, compute
+from harness.plugins.rcrm.params import RcrmParams
+from harness.interfaces.params import parse_params
+from harness.infra.rng import keyed_generator
 
 
 START = np.array([-0.21, 0.0, 1.17])

@@ -14,10 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.backbone import Backbone, BackboneSpec, Observation
-from harness.hookspecs import hookimpl
-from harness.params import param
-from harness.stressor import ActionStressor
+from harness.interfaces.backbone import Backbone, BackboneSpec, Observation
+from harness.interfaces.hookspecs import hookimpl
+from harness.interfaces.params import param
+from harness.interfaces.stressor import ActionStressor
 
 OFFSETS = ((0, np.array([0.04, 0.0, -0.10]), -1.0), (48, np.array([0.04, 0.0, -0.10]), 1.0),
            (96, np.array([0.04, 0.0, -0.02]), 1.0), (160, np.array([0.04, 0.0, -0.02]), -1.0))

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from harness.backbone import EpisodeContext
+from harness.interfaces.backbone import EpisodeContext
 
 import torch
 
@@ -53,7 +53,7 @@ CONTEXT = EpisodeContext("libero_spatial", 0, "t0", 0, 0, "unguarded", 220)
 
 def loaded(folder: Path, **opts):
     """A saved policy folder loaded through `--backbone lerobot`'s own class, on the CPU."""
-    from plugins.lerobot import LeRobotParams, LeRobotPolicy
+    from harness.plugins.lerobot import LeRobotParams, LeRobotPolicy
 
     backbone = LeRobotPolicy(LeRobotParams(path=str(folder), device="cpu", **opts))
     backbone.load()

@@ -12,10 +12,10 @@ from typing import Any
 
 import numpy as np
 
-from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
-from harness.guard.base import Guard
-from harness.hookspecs import hookimpl
-from harness.rng import keyed_generator
+from harness.interfaces.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
+from harness.interfaces.guard import Guard
+from harness.interfaces.hookspecs import hookimpl
+from harness.infra.rng import keyed_generator
 
 
 def reaches_simulator(obs: Observation) -> bool:

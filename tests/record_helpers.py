@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from harness.records import EpisodeRecord
+from harness.results.records import EpisodeRecord
 
 
 def make_record(**changes) -> EpisodeRecord:

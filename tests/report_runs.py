@@ -19,11 +19,11 @@ from typing import Any
 
 import numpy as np
 
-from harness.config import RunConfig, StressCondition, resolve
-from harness.manifest import build_manifest
-from harness.records import EpisodeRecord, write_json_atomic, write_records_atomic
-from harness.registry import build_registry
-from harness.plan import pair_key
+from harness.pipeline.config import RunConfig, StressCondition, resolve
+from harness.pipeline.manifest import build_manifest
+from harness.results.records import EpisodeRecord, write_json_atomic, write_records_atomic
+from harness.interfaces.registry import build_registry
+from harness.pipeline.plan import pair_key
 
 SUITE = "libero_spatial"
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from harness.hookspecs import hookimpl
-from harness.params import param
+from harness.interfaces.hookspecs import hookimpl
+from harness.interfaces.params import param
 from tests.throughput_plugins import DigestCamera, DigestParams
 
 

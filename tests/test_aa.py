@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from harness.records import read_records
+from harness.results.records import read_records
 from tests.conftest import run_cli
 
 ARGS = ["--suite", "spatial", "--backbone", "random", "--tasks", "0", "--episodes", "2", "--max-steps", "24",

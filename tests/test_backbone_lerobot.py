@@ -13,11 +13,11 @@ import pytest
 import lerobot  # noqa: E402,F401
 import torch  # noqa: E402
 
-from harness.backbone import EpisodeContext  # noqa: E402
+from harness.interfaces.backbone import EpisodeContext  # noqa: E402
 from harness.errors import UsageError  # noqa: E402
-from plugins.checkpoint import folder_digest  # noqa: E402
-from plugins.lerobot.folder import inspect_folder  # noqa: E402
-from plugins.lerobot.policy import LeRobotParams, LeRobotPolicy  # noqa: E402
+from harness.infra.checkpoint import folder_digest  # noqa: E402
+from harness.plugins.lerobot.folder import inspect_folder  # noqa: E402
+from harness.plugins.lerobot.policy import LeRobotParams, LeRobotPolicy  # noqa: E402
 from tests.backbone_helpers import CAMERAS, libero_observation  # noqa: E402
 from tests.conftest import run_cli  # noqa: E402
 from tests.lerobot_policies import CONTEXT, IMAGE, WRIST, loaded, save_policy  # noqa: E402
@@ -39,7 +39,7 @@ def real_obs(spatial_suite):
 
 # -- the folder, before anything loads ------------------------------------------------------------------------------
 def test_a_missing_extra_is_one_line_naming_it():
-    from plugins.checkpoint import missing_modules
+    from harness.infra.checkpoint import missing_modules
 
     assert LeRobotPolicy.available() is None  # this environment has the extra
     line = missing_modules(("torch", "no_such_module_for_rcrm"), "lerobot")
@@ -253,7 +253,7 @@ def test_diffusion_with_history_steps_one_action_at_a_time_and_repeats(folders, 
 def test_which_policies_resample_on_a_requery(folders, real_obs, tmp_path):
     """Diffusion samples noise (a re-query is a fresh sample), ACT's inference latent is zero (the same chunk);
     in step mode no policy re-samples (a second select_action would pop its queue)."""
-    from plugins.lerobot.policy import samples_at_inference
+    from harness.plugins.lerobot.policy import samples_at_inference
 
     act = loaded(folders["act"], chunk_size=10)
     act.reset("pick up the black bowl", CONTEXT)

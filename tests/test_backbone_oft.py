@@ -20,13 +20,13 @@ import simplejpeg  # noqa: E402,F401
 import torch  # noqa: E402
 import transformers  # noqa: E402,F401
 
-from harness.backbone import EpisodeContext  # noqa: E402
+from harness.interfaces.backbone import EpisodeContext  # noqa: E402
 from harness.errors import UsageError  # noqa: E402
-from plugins.openvla_oft import preprocess as pre  # noqa: E402
-from plugins.checkpoint import folder_digest  # noqa: E402
-from plugins.openvla_oft import OFTParams, OpenVLAOFT  # noqa: E402
-from plugins.openvla_oft.folder import inspect_checkpoint, unnorm_key  # noqa: E402
-from plugins.openvla_oft.heads import build_action_head, build_proprio_projector  # noqa: E402
+from harness.plugins.openvla_oft import preprocess as pre  # noqa: E402
+from harness.infra.checkpoint import folder_digest  # noqa: E402
+from harness.plugins.openvla_oft import OFTParams, OpenVLAOFT  # noqa: E402
+from harness.plugins.openvla_oft.folder import inspect_checkpoint, unnorm_key  # noqa: E402
+from harness.plugins.openvla_oft.heads import build_action_head, build_proprio_projector  # noqa: E402
 from tests import oft_tiny_checkpoint as tiny  # noqa: E402
 from tests.backbone_helpers import libero_observation  # noqa: E402
 from tests.conftest import run_cli  # noqa: E402
@@ -134,7 +134,7 @@ def test_heads_load_from_oft_layout_with_ddp_prefix(tmp_path):
 
 # -- environment check -----------------------------------------------------------------------------------------------
 def test_environment_check_flags_causal_attention(monkeypatch):
-    from plugins.openvla_oft.env import check_environment, llama_attends_both_ways
+    from harness.plugins.openvla_oft.env import check_environment, llama_attends_both_ways
 
     report = check_environment()
     assert report["bidirectional_llama"] is False and not report["ok"]

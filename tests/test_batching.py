@@ -1,4 +1,4 @@
-"""Micro-batching (`harness/batching.py`, behind `rcrm-harness serve`): concurrent clients' queries reach a batching
+"""Micro-batching (`harness/serving/batching.py`, behind `rcrm-harness serve`): concurrent clients' queries reach a batching
 backbone in one `act_batch` call, each answered as it would be alone; a backbone that cannot batch never is."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ import threading
 import numpy as np
 import pytest
 
-from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
-from harness.batching import MicroBatcher
+from harness.interfaces.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
+from harness.serving.batching import MicroBatcher
 
 
 class ToyBatching(Backbone):

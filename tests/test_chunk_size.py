@@ -7,10 +7,10 @@ import dataclasses
 
 import pytest
 
-from harness.backbone import CHUNK_SIZE
+from harness.interfaces.backbone import CHUNK_SIZE
 from harness.errors import UsageError
-from harness.params import describe, parse_params, param, validate_defaults
-from harness.registry import build_registry
+from harness.interfaces.params import describe, parse_params, param, validate_defaults
+from harness.interfaces.registry import build_registry
 from tests.conftest import run_cli
 
 

@@ -12,8 +12,8 @@ import pytest
 from scipy import stats as sps
 
 from harness.cli import main as cli_main
-from harness.records import read_records, write_records_atomic
-from harness.stats import holm, non_inferiority, score_interval
+from harness.results.records import read_records, write_records_atomic
+from harness.results.stats import holm, non_inferiority, score_interval
 from tests.conftest import run_cli
 from tests.report_runs import episode, manifest, paired_records, sweep_stress, write_run
 

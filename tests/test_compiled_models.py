@@ -7,8 +7,8 @@ import time
 
 import pytest
 
-from suites import compiled_models
-from suites.model_snapshot import ModelSnapshot
+from harness.suites import compiled_models
+from harness.suites.model_snapshot import ModelSnapshot
 
 XML = """<mujoco><asset><texture name="t" type="2d" builtin="checker" width="64" height="64"/>
 <material name="m" texture="t"/></asset><worldbody><body><freejoint/><geom size="{size}" material="m"/></body>
@@ -65,7 +65,7 @@ def test_a_libero_scene_from_the_cache_is_the_scene_libero_compiles(tmp_path, mo
     """The real thing: LIBERO-Spatial task 0's scene, textures and meshes included."""
     import mujoco
 
-    from suites.libero_reset import construct
+    from harness.suites.libero_reset import construct
 
     monkeypatch.setenv(compiled_models.CACHE_ENV, str(tmp_path))
     env, pristine, xml = construct(spatial_suite.bddl_file(0), 64)

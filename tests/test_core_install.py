@@ -14,7 +14,7 @@ BLOCK_EXTRAS = ("import sys\n"
 
 def test_the_built_in_backbones_load_without_any_extra():
     code = BLOCK_EXTRAS + (
-        "from harness.registry import build_registry\n"
+        "from harness.interfaces.registry import build_registry\n"
         "r = build_registry()\n"
         "assert not [s.line() for s in r.broken()], [s.line() for s in r.broken()]\n"
         "print(r.get('backbone', 'scripted').name, r.get('backbone', 'openpi').cls.available())\n")

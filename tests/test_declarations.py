@@ -9,9 +9,9 @@ import json
 import pytest
 
 from harness.errors import UsageError
-from harness.reach import DOES_NOT_REACH, REACHES, UNKNOWN, backbone_reads, combine, reach
-from harness.registry import build_registry, check_extension
-from harness.stressor import ObservationStressor, severity_table
+from harness.interfaces.reach import DOES_NOT_REACH, REACHES, UNKNOWN, backbone_reads, combine, reach
+from harness.interfaces.registry import build_registry, check_extension
+from harness.interfaces.stressor import ObservationStressor, severity_table
 from tests.conftest import run_cli
 
 PLUGIN = ("--plugin", "tests.declared_plugins")

@@ -15,10 +15,10 @@ import torch
 
 from harness.demos.export import IMAGE_KEYS, METADATA_FILE
 from harness.demos.recorder import DemoRecorder, demo_path, load_demo
-from harness.frames import check_resize, resize_frame
-from harness.records import read_records
-from harness.plan import final_records
-from plugins.lerobot.policy import LeRobotParams, LeRobotPolicy
+from harness.infra.frames import check_resize, resize_frame
+from harness.results.records import read_records
+from harness.pipeline.plan import final_records
+from harness.plugins.lerobot.policy import LeRobotParams, LeRobotPolicy
 from tests.backbone_helpers import libero_observation
 from tests.conftest import run_cli
 

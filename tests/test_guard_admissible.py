@@ -12,10 +12,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from harness.guard.rcrm import RcrmGuard
-from harness.guard.rcrm.repair import admissible, is_admissible, plan_fallback, project, vote
-from harness.guard.rcrm.features import History, Workspace, compute
-from harness.guard.rcrm.params import VARIANTS
+from harness.plugins.rcrm import RcrmGuard
+from harness.plugins.rcrm.repair import admissible, is_admissible, plan_fallback, project, vote
+from harness.plugins.rcrm.features import History, Workspace, compute
+from harness.plugins.rcrm.params import VARIANTS
 from tests.guard_helpers import START, FakeArm, calibrated, calibration_file, ctx, make_guard  # noqa: F401
 
 REPAIRING = [v for v in VARIANTS if v != "record"]

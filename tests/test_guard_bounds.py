@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from harness.guard.rcrm import RcrmGuard
-from harness.guard.rcrm.calibration import KIND, SCHEMA_VERSION, fit
-from harness.guard.rcrm.features import RULES, History, Workspace, compute
-from harness.guard.rcrm.params import RcrmParams
-from harness.params import parse_params
+from harness.plugins.rcrm import RcrmGuard
+from harness.plugins.rcrm.calibration import KIND, SCHEMA_VERSION, fit
+from harness.plugins.rcrm.features import RULES, History, Workspace, compute
+from harness.plugins.rcrm.params import RcrmParams
+from harness.interfaces.params import parse_params
 
 PROPRIO = np.array([-0.21, 0.0, 1.17, 0, 0, 0, 0.04, -0.04])
 WS = Workspace.around(PROPRIO[:3])
@@ -55,7 +55,7 @@ def test_a_backbone_that_never_overshoots_keeps_the_exact_rule():
 
 
 def test_a_weak_clean_gripper_command_lowers_the_gripper_threshold_and_stays_a_close():
-    from harness.guard.rcrm.repair import admissible
+    from harness.plugins.rcrm.repair import admissible
 
     doc = doc_of(1.0)
     doc["episodes"][0]["chunks"][3]["actions"][1][6] = 0.32  # on its way from open to close, as ACT switches

@@ -98,8 +98,8 @@ def test_guarded_clean_episodes_match_unguarded_wherever_no_intervention_fired(t
 def test_guard_on_for_the_default_backbone_uses_the_shipped_calibration(tmp_path):
     """`--guard on` on scripted/spatial without --calibration runs the calibrated guard; `--calibration none`
     the rule-only one; the file is one `rcrm-harness calibrate` wrote (its digest is recorded)."""
-    from harness.guard.rcrm.calibration import read
-    from harness.guard.rcrm.shipped import SHIPPED_DIR
+    from harness.plugins.rcrm.calibration import read
+    from harness.plugins.rcrm.shipped import SHIPPED_DIR
 
     shipped = SHIPPED_DIR / "scripted-libero_spatial.json.gz"
     data = read(shipped)

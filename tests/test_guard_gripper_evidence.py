@@ -13,11 +13,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from harness.backbone import EpisodeContext, Observation
-from harness.guard.rcrm import RcrmGuard
-from harness.guard.rcrm.calibration import read
-from harness.guard.rcrm.params import RcrmParams
-from harness.guard.rcrm.shipped import SHIPPED_DIR
+from harness.interfaces.backbone import EpisodeContext, Observation
+from harness.plugins.rcrm import RcrmGuard
+from harness.plugins.rcrm.calibration import read
+from harness.plugins.rcrm.params import RcrmParams
+from harness.plugins.rcrm.shipped import SHIPPED_DIR
 
 SHIPPED = SHIPPED_DIR / "scripted-libero_spatial.json.gz"
 DELAY = 3
@@ -152,7 +152,7 @@ def test_a_chunk_that_holds_one_gripper_command_never_reaches_the_gripper_rules(
     # The scripted expert commands one gripper value for a whole chunk (plugins/scripted/control.py), so under a
     # stress that leaves the gripper alone (noise, bias, scale, clean) no chunk fails a gripper rule and the
     # re-draw check above never runs: on those families the guard decides exactly as before it.
-    from harness.guard.rcrm.features import History, Workspace, compute
+    from harness.plugins.rcrm.features import History, Workspace, compute
 
     rng = np.random.default_rng(0)
     ws = Workspace(np.full(3, -5.0), np.full(3, 5.0))

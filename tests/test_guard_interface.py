@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import textwrap
 
-from harness.records import read_records
+from harness.results.records import read_records
 from tests.conftest import run_cli
 
 PLUGIN = textwrap.dedent('''
@@ -18,10 +18,10 @@ PLUGIN = textwrap.dedent('''
     from pathlib import Path
 
     from harness.errors import UsageError
-    from harness.guard.base import Guard
-    from harness.hookspecs import hookimpl
-    from harness.init_source import init_key
-    from harness.params import param
+    from harness.interfaces.guard import Guard
+    from harness.interfaces.hookspecs import hookimpl
+    from harness.infra.init_source import init_key
+    from harness.interfaces.params import param
 
     KIND = "counter-calibration"
 

@@ -9,21 +9,21 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from harness.backbone import EpisodeContext, Observation
+from harness.interfaces.backbone import EpisodeContext, Observation
 from harness.errors import UsageError
-from harness.guard.base import GuardLayer
-from harness.guard.rcrm import RcrmGuard
-from harness.guard.rcrm.calibration import KIND, SCHEMA_VERSION, Reference, fit, read
-from harness.guard.rcrm.centering import ContextCenter, context_key
-from harness.guard.rcrm.channels import RewardCenter, neural_inputs
-from harness.guard.rcrm.features import RULES, History, Workspace, compute
-from harness.guard.rcrm.mlp import fit_mlp, load_model
-from harness.guard.rcrm.params import RcrmParams
-from harness.guard.rcrm.repair import Budget, project, vote
-from harness.params import parse_params
-from harness.policy import BackboneLayer, Query
-from harness.rng import keyed_generator
-from harness.stress_layers import ActionStressLayer
+from harness.interfaces.guard import GuardLayer
+from harness.plugins.rcrm import RcrmGuard
+from harness.plugins.rcrm.calibration import KIND, SCHEMA_VERSION, Reference, fit, read
+from harness.plugins.rcrm.centering import ContextCenter, context_key
+from harness.plugins.rcrm.channels import RewardCenter, neural_inputs
+from harness.plugins.rcrm.features import RULES, History, Workspace, compute
+from harness.plugins.rcrm.mlp import fit_mlp, load_model
+from harness.plugins.rcrm.params import RcrmParams
+from harness.plugins.rcrm.repair import Budget, project, vote
+from harness.interfaces.params import parse_params
+from harness.interfaces.policy import BackboneLayer, Query
+from harness.infra.rng import keyed_generator
+from harness.layers.stack import ActionStressLayer
 from tests.guard_helpers import (  # noqa: F401 - calibration_file is a fixture
     START, FakeArm, _training_set, burst, calibrated, calibration_file, ctx, drive, make_guard, smooth)
 from tests.guard_plugins import Blip, BlipParams, BlipTwin, ReachBackbone, TwinParams

@@ -7,10 +7,10 @@ import json
 
 import numpy as np
 
-from harness.guard.rcrm.mlp import fit_mlp
-from harness.guard.rcrm.params import RcrmParams
-from harness.params import parse_params
-from harness.rng import keyed_generator
+from harness.plugins.rcrm.mlp import fit_mlp
+from harness.plugins.rcrm.params import RcrmParams
+from harness.interfaces.params import parse_params
+from harness.infra.rng import keyed_generator
 from tests.conftest import run_cli
 from tests.guard_helpers import _training_set, burst, calibration_file, drive, make_guard, smooth  # noqa: F401
 
@@ -49,7 +49,7 @@ def test_with_a_failure_predictor_rho_is_its_probability_and_repairs_lower_it(tm
 def test_audit_catches_a_repair_that_breaks_the_rule():
     params = parse_params(RcrmParams, {"risk_threshold": "0.1", "max_queries_step": "2"}, owner="rcrm")
     good = {"repairs": [[8, 0.9, 0.2, 2], [16, 0.5, 0.4, 0]], "extra_queries": 2}
-    from harness.guard.rcrm import RcrmGuard
+    from harness.plugins.rcrm import RcrmGuard
 
     assert RcrmGuard.audit(good, params) == []
     bad = {"repairs": [[8, 0.9, 0.85, 1], [16, 0.9, 0.1, 3]], "extra_queries": 4}

@@ -1,4 +1,4 @@
-"""Search repairs (harness/guard/rcrm/search.py): every strategy respects its budget exactly, proposes only
+"""Search repairs (plugins/rcrm/search.py): every strategy respects its budget exactly, proposes only
 admissible chunks, finds what its scorer prefers, and runs inside the guard with the same acceptance rule."""
 
 from __future__ import annotations
@@ -8,9 +8,9 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from harness.guard.rcrm.repair import admissible, is_admissible
-from harness.guard.rcrm.search import STRATEGIES, Search, SearchBudget, run_search
-from harness.rng import keyed_generator
+from harness.plugins.rcrm.repair import admissible, is_admissible
+from harness.plugins.rcrm.search import STRATEGIES, Search, SearchBudget, run_search
+from harness.infra.rng import keyed_generator
 from tests.guard_helpers import burst, calibration_file, drive, make_guard, smooth  # noqa: F401
 
 SEARCHES = STRATEGIES[1:]

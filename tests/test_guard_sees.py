@@ -3,7 +3,7 @@ what they cost (a stochastic backbone is called again, a deterministic one is no
 
 from __future__ import annotations
 
-from harness.records import read_records
+from harness.results.records import read_records
 from tests.conftest import run_cli
 
 PROBES = ["--plugin", "tests.probe_plugins"]

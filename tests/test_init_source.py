@@ -11,9 +11,9 @@ import pytest
 
 from harness.commands.calibrate import DEFAULT_INITS
 from harness.errors import UsageError
-from harness.init_source import FreshPlacement, init_key, parse_fresh, placement_seed, sample_states
-from harness.records import read_records
-from suites.libero_reset import state_key
+from harness.infra.init_source import FreshPlacement, init_key, parse_fresh, placement_seed, sample_states
+from harness.results.records import read_records
+from harness.suites.libero_reset import state_key
 from tests.conftest import run_cli
 
 
@@ -69,7 +69,7 @@ def test_fresh_placements_are_reproducible_new_scenes_whatever_ran_before(spatia
 
 
 def test_an_env_refuses_a_placement_that_equals_an_official_state(spatial_suite):
-    from suites.libero_env import LiberoTaskEnv
+    from harness.suites.libero_env import LiberoTaskEnv
 
     seed = placement_seed(spatial_suite.name, 0, 0, 0)
     probe = spatial_suite.make_env(0)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from openpi_client import image_tools, msgpack_numpy
 
-from harness.records import read_records
+from harness.results.records import read_records
 from tests.backbone_helpers import libero_observation
 from tests.conftest import run_cli
 from tests.openpi_test_server import METADATA, actions_for
@@ -140,7 +140,7 @@ def test_served_records_equal_in_process_records(tmp_path):
     try:
         remote = _run(tmp_path / "remote", *episode, "--backbone", "openpi", "--backbone-opt", f"port={server.port}",
                       "--backbone-opt", "api_key=s3cret")
-        from harness.remote import OpenPIParams, ServerUnreachable, connect
+        from harness.serving.client import OpenPIParams, ServerUnreachable, connect
 
         with pytest.raises(ServerUnreachable, match="401"):
             connect(OpenPIParams(port=server.port, api_key="wrong"))
@@ -150,7 +150,7 @@ def test_served_records_equal_in_process_records(tmp_path):
         client = WebsocketClientPolicy(host="127.0.0.1", port=server.port, api_key="s3cret")
         assert client.get_server_metadata()["rcrm_harness"]["backbone"] == "gpu-cam"
         # a deterministic served backbone: the client answers a re-query from its cache; a plain server resamples
-        from harness.remote import resamples
+        from harness.serving.client import resamples
 
         assert client.get_server_metadata()["rcrm_harness"]["stochastic"] is False
         assert not resamples(client.get_server_metadata()) and resamples({"policy": "pi0"})
@@ -168,7 +168,7 @@ def test_served_records_equal_in_process_records(tmp_path):
 
 def test_the_wire_format_is_openpis(tmp_path):
     """Frames the harness packs decode with OpenPI's codec into the same values, and the other way round."""
-    from harness import wire
+    from harness.serving import wire
 
     value = {"a": np.arange(12, dtype=np.float32).reshape(3, 4)[:, ::2], "s": np.float64(2.5), "t": "x",
              "n": {"u": np.ones((2, 2), np.uint8)}}
@@ -223,8 +223,8 @@ def test_serve_refuses_what_cannot_be_served_in_one_line():
 def test_a_connection_lost_before_the_episode_s_first_answer_is_reopened(tmp_path, spatial_suite):
     """Before an episode's first answer the server holds nothing of it, so a lost link (a keepalive that timed out
     while the env was built) is reopened and the query sent again; after it, the loss is the episode's error."""
-    from harness.backbone import EpisodeContext
-    from harness.remote import OpenPIParams, RemoteBackbone, ServerConnectionLost
+    from harness.interfaces.backbone import EpisodeContext
+    from harness.serving.client import OpenPIParams, RemoteBackbone, ServerConnectionLost
 
     server = plain_server(tmp_path)
     try:

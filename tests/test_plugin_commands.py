@@ -14,8 +14,8 @@ PLUGIN = textwrap.dedent(
     """
     import pathlib
 
-    from harness.command import Command
-    from harness.hookspecs import hookimpl
+    from harness.interfaces.command import Command
+    from harness.interfaces.hookspecs import hookimpl
 
     # a side effect at import, counted: the module must run once however many registries load it
     with pathlib.Path(__file__).with_suffix(".loads").open("a") as loads:
@@ -36,7 +36,7 @@ PLUGIN = textwrap.dedent(
         @staticmethod
         def run(args):
             # as `rest` does: the command resolves its extensions from a registry of its own
-            from harness.registry import build_registry
+            from harness.interfaces.registry import build_registry
 
             build_registry(tuple(args.plugin))
             print("echo", args.word)

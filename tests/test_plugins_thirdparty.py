@@ -39,8 +39,8 @@ BAD_CLASS = textwrap.dedent(
     """
     import numpy as np
 
-    from harness.hookspecs import hookimpl
-    from stress.base import ActionStressor
+    from harness.interfaces.hookspecs import hookimpl
+    from harness.stress.base import ActionStressor
 
 
     class HalfTable(ActionStressor):

@@ -9,10 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from harness.config import parse_index_list
+from harness.pipeline.config import parse_index_list
 from harness.errors import UsageError
-from harness.params import param, parse_params
-from harness.records import RecordError, record_from_json
+from harness.interfaces.params import param, parse_params
+from harness.results.records import RecordError, record_from_json
 from tests.record_helpers import make_record
 
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harness.backbone import DUMMY_ACTION, Backbone, BackboneSpec, EpisodeContext, Observation
-from harness.episode import WAIT_STEPS, run_episode
-from harness.policy import BackboneLayer
-from harness.registry import build_registry
+from harness.interfaces.backbone import DUMMY_ACTION, Backbone, BackboneSpec, EpisodeContext, Observation
+from harness.pipeline.episode import WAIT_STEPS, run_episode
+from harness.interfaces.policy import BackboneLayer
+from harness.interfaces.registry import build_registry
 
 
 class CountingEnv:
@@ -122,7 +122,7 @@ def test_backbone_images_are_rotated_180_degrees(spatial_suite, spatial_env):
 
 
 def test_proprio_is_eef_pos_axis_angle_gripper(spatial_suite, spatial_env):
-    from harness.proprio import quat_xyzw_to_axis_angle
+    from harness.infra.proprio import quat_xyzw_to_axis_angle
 
     spatial_env.prepare((), False)
     spatial_env.reset(spatial_suite.init_states(0)[3])

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from harness.records import read_records, write_records_atomic
+from harness.results.records import read_records, write_records_atomic
 from tests import throughput_runs as runs
 
 
@@ -40,7 +40,7 @@ def test_a_crash_record_says_what_the_backbone_declares_under_either_executor(tm
 def test_ray_actors_share_one_served_model(tmp_path):
     """A GPU backbone under Ray: the actors are clients of one model the driver serves (not a copy each), and the
     records are those of an in-process run."""
-    from harness.records import read_records
+    from harness.results.records import read_records
 
     common = ("run", "--suite", "spatial", "--tasks", "0", "--episodes", "2", "--max-steps", "24", "--no-progress",
               "--plugin", "tests.serving_plugins", "--backbone", "gpu-cam", "--backbone-opt", "gpus=1")
@@ -60,7 +60,7 @@ def test_ray_actors_share_one_served_model(tmp_path):
 def test_a_cluster_s_actors_dial_the_address_they_can_reach(monkeypatch):
     from harness.cli import build_parser
     from harness.commands.run import config_from_args
-    from harness.shared_model import serving_host
+    from harness.pipeline.shared_model import serving_host
 
     def config(*args: str):
         parsed = build_parser().parse_args(["run", "--suite", "spatial", "--plugin", "tests.serving_plugins",
@@ -83,7 +83,7 @@ def test_a_cluster_route_that_is_loopback_is_refused_in_one_line(monkeypatch):
     from harness.cli import build_parser
     from harness.commands.run import config_from_args
     from harness.errors import UsageError
-    from harness.shared_model import serving_host
+    from harness.pipeline.shared_model import serving_host
 
     parsed = build_parser().parse_args(["run", "--suite", "spatial", "--plugin", "tests.serving_plugins",
                                         "--backbone", "gpu-cam", "--executor", "ray", "--address", "ray://head:10001"])

@@ -8,7 +8,7 @@ import warnings
 
 import pytest
 
-from harness.records import (
+from harness.results.records import (
     RecordError,
     RecordWriter,
     read_records,

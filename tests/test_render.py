@@ -7,10 +7,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from harness.config import RunConfig, StressCondition
-from harness.plan import EpisodeSpec
-from harness.worker import EpisodeRunner
-from suites.lazy_cameras import predict_samples
+from harness.pipeline.config import RunConfig, StressCondition
+from harness.pipeline.plan import EpisodeSpec
+from harness.pipeline.worker import EpisodeRunner
+from harness.suites.lazy_cameras import predict_samples
 from tests import throughput_plugins as tp
 
 PLUGINS = ("tests.throughput_plugins",)

@@ -7,10 +7,10 @@ import hashlib
 import numpy as np
 import pytest
 
-from harness.backbone import DUMMY_ACTION, EpisodeContext
-from harness.registry import build_registry
-from suites.libero_reset import OfficialRngCursor
-from suites.model_snapshot import ModelSnapshot
+from harness.interfaces.backbone import DUMMY_ACTION, EpisodeContext
+from harness.interfaces.registry import build_registry
+from harness.suites.libero_reset import OfficialRngCursor
+from harness.suites.model_snapshot import ModelSnapshot
 from tests.throughput_plugins import ModelPoke, PokeParams
 
 SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")

@@ -12,10 +12,10 @@ import pytest
 from PIL import Image
 
 from harness.cli import main as cli_main
-from harness.records import read_records, write_records_atomic
+from harness.results.records import read_records, write_records_atomic
 from harness.report.data import load_run
-from harness.plan import final_records
-from harness.summary import summarize
+from harness.pipeline.plan import final_records
+from harness.results.summary import summarize
 from tests.conftest import run_cli
 from tests.report_html import parse_report
 from tests.report_runs import (

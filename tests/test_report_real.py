@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 
 from harness.commands.check import VERDICT_WORDS
-from harness.records import read_records
-from harness.plan import final_records
-from harness.stats import non_inferiority
-from harness.summary import summarize
+from harness.results.records import read_records
+from harness.pipeline.plan import final_records
+from harness.results.stats import non_inferiority
+from harness.results.summary import summarize
 from tests.conftest import run_cli
 from tests.report_runs import independent_summary, real_run
 from tests.report_html import parse_report

@@ -1,4 +1,4 @@
-"""The ReST loop's labelling, filtering and fitting (harness/guard/rcrm/rest/), on hand-made and generated data."""
+"""The ReST loop's labelling, filtering and fitting (plugins/rcrm/rest/), on hand-made and generated data."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from harness.guard.rcrm.mlp import NumpyMLP, load_model
-from harness.guard.rcrm.rest.filtering import TrajectoryFilter, apply_filter
-from harness.guard.rcrm.rest.fitting import auc, calibrated, expected_calibration_error, fit_channels, logit_of, platt
-from harness.guard.rcrm.rest.labels import label, process_return
-from harness.guard.rcrm.rest.transitions import Transition
+from harness.plugins.rcrm.mlp import NumpyMLP, load_model
+from harness.plugins.rcrm.rest.filtering import TrajectoryFilter, apply_filter
+from harness.plugins.rcrm.rest.fitting import auc, calibrated, expected_calibration_error, fit_channels, logit_of, platt
+from harness.plugins.rcrm.rest.labels import label, process_return
+from harness.plugins.rcrm.rest.transitions import Transition
 
 
 def tr(ep: str, step: int, ctx: str, success: bool, to_end: int, *, rnd: int = 0, error: bool = False,

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 
-from harness.records import read_records
-from harness.plan import final_records
+from harness.results.records import read_records
+from harness.pipeline.plan import final_records
 from tests.conftest import run_cli
 
 
@@ -49,7 +49,7 @@ def test_rest_refuses_bad_input_in_one_line(tmp_path):
 
 
 def test_each_round_collects_on_placements_of_its_own():
-    from harness.guard.rcrm.rest.command import round_init
+    from harness.plugins.rcrm.rest.command import round_init
 
     assert [round_init("fresh:20", r) for r in (1, 2, 3)] == ["fresh:20@0", "fresh:20@1", "fresh:20@2"]
     assert round_init("fresh:5@7", 2) == "fresh:5@8" and round_init("0-9", 3) == "0-9"

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from harness.records import read_records
+from harness.results.records import read_records
 from tests.conftest import REPO, run_cli
 
 FAULTY = ["--plugin", "tests.faulty_plugins"]
@@ -83,7 +83,7 @@ def test_robosuite_clips_what_the_default_passes_through(spatial_suite):
     """Why `pass` is the official loop: an out-of-bounds action moves the simulator exactly as its clipped copy."""
     import numpy as np
 
-    from harness.episode import check_action
+    from harness.pipeline.episode import check_action
 
     action = np.array([1.7, -2.5, 0.3, 0.0, 1.2, 0.0, 0.6])
     assert check_action(action, "pass")[1] and check_action(np.clip(action, -1, 1), "pass")[1] is False

@@ -1,4 +1,4 @@
-"""The scheduler's assignment rule (`harness.executors.scheduler.WorkQueue`): as few env constructions as the balance
+"""The scheduler's assignment rule (`harness.pipeline.executors.scheduler.WorkQueue`): as few env constructions as the balance
 allows, and no worker left with a tail another one could share. Pure logic; the executors themselves are driven by
 test_robustness.py (crashes, timeouts), test_ray.py and test_throughput.py."""
 
@@ -6,9 +6,9 @@ from __future__ import annotations
 
 from collections import Counter
 
-from harness.config import RunConfig
-from harness.executors.scheduler import WorkQueue
-from harness.plan import pair_groups, plan
+from harness.pipeline.config import RunConfig
+from harness.pipeline.executors.scheduler import WorkQueue
+from harness.pipeline.plan import pair_groups, plan
 
 
 def config(tasks=(0, 1), inits=range(8), guard=None) -> RunConfig:

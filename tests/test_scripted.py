@@ -6,13 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harness.backbone import DUMMY_ACTION, Observation, PrivilegedView
-from harness.config import RunConfig
-from harness.episode import WAIT_STEPS
-from harness.records import read_records
-from harness.plan import EpisodeSpec
-from harness.worker import EpisodeRunner
-from plugins.scripted import Scripted
+from harness.interfaces.backbone import DUMMY_ACTION, Observation, PrivilegedView
+from harness.pipeline.config import RunConfig
+from harness.pipeline.episode import WAIT_STEPS
+from harness.results.records import read_records
+from harness.pipeline.plan import EpisodeSpec
+from harness.pipeline.worker import EpisodeRunner
+from harness.plugins.scripted import Scripted
 from tests.conftest import run_cli
 
 # One fixed episode per suite. Any task/init the expert solves would do; these are quick ones (~100-120 steps).

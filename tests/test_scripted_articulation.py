@@ -7,13 +7,13 @@ from __future__ import annotations
 
 import pytest
 
-from harness.config import RunConfig
-from harness.plan import EpisodeSpec
-from harness.worker import EpisodeRunner
-from plugins.scripted import articulation as art
-from plugins.scripted.goals import Subgoal
-from plugins.scripted.order import current_goal
-from plugins.scripted.scene import Scene
+from harness.pipeline.config import RunConfig
+from harness.pipeline.plan import EpisodeSpec
+from harness.pipeline.worker import EpisodeRunner
+from harness.plugins.scripted import articulation as art
+from harness.plugins.scripted.goals import Subgoal
+from harness.plugins.scripted.order import current_goal
+from harness.plugins.scripted.scene import Scene
 
 GOAL_OPEN_DRAWER, GOAL_TURN_ON_STOVE = 0, 7  # LIBERO-Goal task ids
 LONG_DRAWER_AND_CLOSE, LONG_MUG_IN_MICROWAVE = 3, 9  # LIBERO-10 task ids

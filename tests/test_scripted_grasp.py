@@ -7,10 +7,10 @@ from __future__ import annotations
 
 import pytest
 
-from harness.config import RunConfig
-from harness.worker import EpisodeRunner, EpisodeSpec
-from plugins.scripted.grasp import MIN_ABOVE_SUPPORT, plan_grasp
-from plugins.scripted.scene import Scene
+from harness.pipeline.config import RunConfig
+from harness.pipeline.worker import EpisodeRunner, EpisodeSpec
+from harness.plugins.scripted.grasp import MIN_ABOVE_SUPPORT, plan_grasp
+from harness.plugins.scripted.scene import Scene
 
 GOAL_PUSH_PLATE, INIT = 5, 2
 MAX_STEPS = 180

@@ -12,13 +12,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harness.config import RunConfig
-from harness.worker import EpisodeRunner
-from plugins.scripted.grasp import plan_grasp
-from plugins.scripted.hand import FINGER_BOTTOM
-from plugins.scripted.obb import separation
-from plugins.scripted.scene import Scene
-from plugins.scripted.spot import GAP, _flat, _footprints, free_spot, inside
+from harness.pipeline.config import RunConfig
+from harness.pipeline.worker import EpisodeRunner
+from harness.plugins.scripted.grasp import plan_grasp
+from harness.plugins.scripted.hand import FINGER_BOTTOM
+from harness.plugins.scripted.obb import separation
+from harness.plugins.scripted.scene import Scene
+from harness.plugins.scripted.spot import GAP, _flat, _footprints, free_spot, inside
 
 LONG_TWO_MOKA_POTS, INIT = 8, 0
 POTS = ("moka_pot_1", "moka_pot_2")

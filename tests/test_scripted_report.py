@@ -4,8 +4,8 @@ atom the expert was working on and its skill's phase when the step budget ran ou
 
 from __future__ import annotations
 
-from harness.config import RunConfig
-from harness.worker import EpisodeRunner, EpisodeSpec
+from harness.pipeline.config import RunConfig
+from harness.pipeline.worker import EpisodeRunner, EpisodeSpec
 
 GOAL_TOP_DRAWER_AND_BOWL = 3
 

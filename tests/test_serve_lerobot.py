@@ -9,8 +9,8 @@ import pytest
 import lerobot  # noqa: F401
 import torch  # noqa: F401
 
-from harness.batching import MicroBatcher
-from harness.records import read_records
+from harness.serving.batching import MicroBatcher
+from harness.results.records import read_records
 from tests.backbone_helpers import libero_observation
 from tests.conftest import run_cli
 from tests.lerobot_policies import save_policy

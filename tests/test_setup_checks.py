@@ -10,8 +10,8 @@ import pytest
 import yaml
 
 from harness.errors import UsageError
-from harness.gl import INSTALL_HINT, ensure_gl, probe
-from suites.libero_config import config_for, ensure_libero_config
+from harness.infra.gl import INSTALL_HINT, ensure_gl, probe
+from harness.suites.libero_config import config_for, ensure_libero_config
 from tests.conftest import run_cli
 
 
@@ -50,7 +50,7 @@ def test_importing_the_original_style_libero_does_not_prompt(tmp_path):
     )
     code = (
         "import sys; sys.path.insert(0, %r)\n"
-        "from suites.libero_config import ensure_libero_config\n"
+        "from harness.suites.libero_config import ensure_libero_config\n"
         "from pathlib import Path\n"
         "ensure_libero_config(root=Path(%r), managed_dir=Path(%r))\n"
         "import libero.libero\n"

@@ -1,4 +1,4 @@
-"""Known answers for every statistic in harness.stats, statsmodels/scipy references where they implement the same
+"""Known answers for every statistic in harness.results.stats, statsmodels/scipy references where they implement the same
 thing, an independent BCa, seed behaviour, and a coverage simulation of the stratified paired bootstrap."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from statsmodels.stats.multitest import multipletests
 from statsmodels.stats.contingency_tables import mcnemar as sm_mcnemar
 from statsmodels.stats.proportion import proportion_confint
 
-from harness.stats import (
+from harness.results.stats import (
     Interval,
     UnpairedError,
     align_pairs,
@@ -267,7 +267,7 @@ def test_the_interval_shown_covers_with_two_pairs_a_task():
     [+50, +70] for 12 won / 0 lost of 20, where Tango's score interval is [+34, +78]). The interval shown to a reader
     must cover: with so few pairs a task it is the score interval. Heterogeneous tasks, effects of +20 to +60 points,
     runs with >= 10 discordant pairs (where the bootstrap used to be shown). 200 runs: Monte Carlo error ~0.015."""
-    from harness.summary import shown_interval
+    from harness.results.summary import shown_interval
 
     rng = np.random.default_rng(20261219)
     tasks = np.repeat(np.arange(10), 2)
@@ -299,7 +299,7 @@ def test_the_interval_shown_covers_with_two_pairs_a_task():
 def test_summarize_passes_the_smallest_task_to_the_interval_rule():
     """The rule above, through `summarize` on records: 10 tasks x 2 inits with 12 pairs won is shown Tango's interval
     (a task holds 2 pairs); the same effect on 10 inits a task is shown the BCa bootstrap."""
-    from harness.summary import summarize
+    from harness.results.summary import summarize
     from tests.report_runs import paired_records
 
     def shown(inits: range) -> dict:

@@ -5,17 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harness.backbone import DUMMY_ACTION, Backbone, BackboneSpec, EpisodeContext, Observation
-from harness.episode import run_episode
-from harness.guard.base import Guard
-from harness.params import NoParams, parse_params
-from harness.policy import BackboneLayer, Query
-from harness.stress_layers import build_stack
-from harness.stressor import ActionStressor, ObservationStressor, severity_table
-from stress.action import ActionBurst, ActionDrop, ActionNoise, GripperFlip
-from stress.action_preset import ActionPreset
-from stress.action_systematic import ActionBias, ActionDelay, ActionScale
-from stress.observation import ProprioNoise
+from harness.interfaces.backbone import DUMMY_ACTION, Backbone, BackboneSpec, EpisodeContext, Observation
+from harness.pipeline.episode import run_episode
+from harness.interfaces.guard import Guard
+from harness.interfaces.params import NoParams, parse_params
+from harness.interfaces.policy import BackboneLayer, Query
+from harness.layers.stack import build_stack
+from harness.interfaces.stressor import ActionStressor, ObservationStressor, severity_table
+from harness.stress.action import ActionBurst, ActionDrop, ActionNoise, GripperFlip
+from harness.stress.action_preset import ActionPreset
+from harness.stress.action_systematic import ActionBias, ActionDelay, ActionScale
+from harness.stress.observation import ProprioNoise
 
 ACTION_STRESSORS = (ActionPreset, ActionNoise, ActionBurst, GripperFlip, ActionBias, ActionDrop, ActionDelay, ActionScale)
 TRANSIENT = (ActionPreset, ActionNoise, ActionBurst, GripperFlip, ActionDrop)

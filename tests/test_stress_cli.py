@@ -9,8 +9,8 @@ import textwrap
 import pytest
 
 from harness.cli import main as cli_main
-from stress.builtin import BUILTIN_STRESSORS
-from stress.language import SUFFIXES
+from harness.stress.builtin import BUILTIN_STRESSORS
+from harness.stress.language import SUFFIXES
 from tests.conftest import run_cli
 
 PROBE = textwrap.dedent(
@@ -20,8 +20,8 @@ PROBE = textwrap.dedent(
 
     import numpy as np
 
-    from harness.backbone import Backbone, BackboneSpec
-    from harness.hookspecs import hookimpl
+    from harness.interfaces.backbone import Backbone, BackboneSpec
+    from harness.interfaces.hookspecs import hookimpl
 
 
     class Probe(Backbone):

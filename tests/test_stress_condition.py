@@ -6,9 +6,9 @@ import json
 
 import pytest
 
-from harness.config import StressCondition
-from harness.records import read_records
-from harness.session import load_resume_config
+from harness.pipeline.config import StressCondition
+from harness.results.records import read_records
+from harness.api.session import load_resume_config
 from tests.conftest import run_cli
 
 SWEPT = StressCondition((("action-noise", 2, (("std", "0.2"),)), ("gripper-flip", 2, ())))

@@ -7,7 +7,7 @@ import re
 
 import pytest
 
-from stress.builtin import BUILTIN_STRESSORS
+from harness.stress.builtin import BUILTIN_STRESSORS
 from tests.conftest import REPO
 
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from harness.backbone import EpisodeContext
-from harness.params import parse_params
-from stress.language import SUFFIXES, BlankInstruction, DistractorSuffix, Paraphrase
+from harness.interfaces.backbone import EpisodeContext
+from harness.interfaces.params import parse_params
+from harness.stress.language import SUFFIXES, BlankInstruction, DistractorSuffix, Paraphrase
 
 TEXT = "pick up the black bowl between the plate and the ramekin and place it on the plate"
 

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harness.backbone import CAMERAS, DUMMY_ACTION, EpisodeContext
-from harness.params import parse_params
-from harness.policy import Query
-from harness.proprio import proprio_from_robot
-from stress.observation import Blur, BrightnessContrast, Fog, PixelNoise, ProprioNoise
-from stress.patch import VisualPatch
+from harness.interfaces.backbone import CAMERAS, DUMMY_ACTION, EpisodeContext
+from harness.interfaces.params import parse_params
+from harness.interfaces.policy import Query
+from harness.infra.proprio import proprio_from_robot
+from harness.stress.observation import Blur, BrightnessContrast, Fog, PixelNoise, ProprioNoise
+from harness.stress.patch import VisualPatch
 
 IMAGE_STRESSORS = (PixelNoise, Blur, BrightnessContrast, Fog, VisualPatch)
 

@@ -7,15 +7,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from harness.backbone import EpisodeContext
-from harness.episode import run_episode
-from harness.params import parse_params
-from harness.policy import BackboneLayer
-from plugins.baselines import Zero
-from harness.params import NoParams
-from stress.sim_common import contact_depths, new_penetration
-from stress.sim_layout import JointOffset, ObjectShift
-from stress.sim_scene import CameraShift, LightChange
+from harness.interfaces.backbone import EpisodeContext
+from harness.pipeline.episode import run_episode
+from harness.interfaces.params import parse_params
+from harness.interfaces.policy import BackboneLayer
+from harness.plugins.baselines import Zero
+from harness.interfaces.params import NoParams
+from harness.stress.sim_common import contact_depths, new_penetration
+from harness.stress.sim_layout import JointOffset, ObjectShift
+from harness.stress.sim_scene import CameraShift, LightChange
 
 SIM_STRESSORS = (CameraShift, LightChange, JointOffset, ObjectShift)
 MODEL_FIELDS = ("cam_pos", "cam_quat", "light_dir", "light_pos", "light_diffuse", "light_specular", "light_ambient",
@@ -206,7 +206,7 @@ class ProprioReader(Zero):
     name = "proprio-reader"
 
     def spec(self):
-        from harness.backbone import BackboneSpec
+        from harness.interfaces.backbone import BackboneSpec
 
         return BackboneSpec(chunk_size=8, cameras=(), proprio=True)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from harness.records import read_records
+from harness.results.records import read_records
 from tests.conftest import run_cli
 
 COMMON = ["--suite", "spatial", "--tasks", "0", "--init", "2", "--max-steps", "30", "--workers", "0", "--no-progress"]

@@ -5,24 +5,20 @@ from __future__ import annotations
 
 import json
 
-import cv2
 import numpy as np
 import pytest
 
-from harness.video import EpisodeVideo, VideoWriter, annotate, video_name
+from harness.infra.video import EpisodeVideo, VideoWriter, annotate, video_name
 from tests.report_runs import REAL_RUN_STEPS, chromium, real_run
 
 
 def decode(path) -> list[np.ndarray]:
-    cap = cv2.VideoCapture(str(path))
-    frames = []
-    while True:
-        ok, frame = cap.read()
-        if not ok:
-            break
-        frames.append(frame)
-    cap.release()
-    return frames
+    """Every frame of an MP4 (RGB), through the ffmpeg the core's `imageio-ffmpeg` ships."""
+    import imageio_ffmpeg
+
+    frames = imageio_ffmpeg.read_frames(str(path))
+    width, height = next(frames)["size"]
+    return [np.frombuffer(raw, np.uint8).reshape(height, width, 3) for raw in frames]
 
 
 def test_writer_round_trip(tmp_path):

@@ -17,11 +17,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
-from harness.hookspecs import hookimpl
-from harness.params import param
-from harness.policy import Query
-from harness.stressor import ObservationStressor, SimStressor
+from harness.interfaces.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
+from harness.interfaces.hookspecs import hookimpl
+from harness.interfaces.params import param
+from harness.interfaces.policy import Query
+from harness.interfaces.stressor import ObservationStressor, SimStressor
 
 DIGESTS_ENV = "RCRM_TEST_DIGESTS"
 RECEIVED: list[tuple[str, int, str, str]] = []  # (who, step, camera, digest)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-from harness.records import read_records
+from harness.results.records import read_records
 from tests.conftest import run_cli
 
 # A camera backbone whose actions depend on every frame, both arms (identity guard), two init states, short

@@ -26,10 +26,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def main(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from harness.config import resolve
-    from harness.registry import build_registry
+    from harness.pipeline.config import resolve
+    from harness.interfaces.registry import build_registry
     from harness.report import RunDirError, load_run
-    from harness.session import load_resume_config
+    from harness.api.session import load_resume_config
 
     try:
         run = load_run(args.run, with_summary=False)

@@ -20,66 +20,53 @@ import json
 import sys
 from pathlib import Path
 
-from harness.commands.collection import add_collection_options, execute_run, forwarded_run_argv, out_to_resume
-from harness.config import DEFAULT_GUARD
+from harness.commands.options import add_guard_options, add_output_options, add_run_options, out_to_resume, run_values
 from harness.errors import UsageError
 
 DEFAULT_INITS = "fresh:10"
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("calibrate", help="write RCRM-Guard's calibration file from clean episodes",
+    p = sub.add_parser("calibrate", help="write the default guard's calibration file from clean episodes",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--suite", required=False, help="suite name or alias, required (e.g. spatial)")
-    p.add_argument("--backbone", default="scripted", help="backbone name (default: scripted)")
-    p.add_argument("--backbone-opt", action="append", default=[], metavar="KEY=VALUE", help="backbone option")
-    p.add_argument("--tasks", help="task indices, e.g. 0,3,5-9 (default: all)")
-    p.add_argument("--init", default=DEFAULT_INITS,
-                   help=f"fresh:N[@SEED] fresh placements, or official init-state indices (default {DEFAULT_INITS})")
-    p.add_argument("--guard", default=DEFAULT_GUARD,
-                   help=f"the guard to calibrate (default: {DEFAULT_GUARD}; any guard that declares recording_opts)")
-    p.add_argument("--guard-opt", action="append", default=[], metavar="KEY=VALUE",
-                   help="guard options of the recording guard (e.g. gripper_dwell=8)")
-    p.add_argument("--out", help="calibration file (default: results/calibration-<suite>-<backbone>.json)")
-    add_collection_options(p)
+    add_run_options(p, init_default=DEFAULT_INITS, stress=False, guard=False)
+    add_guard_options(p, default=None, help="the guard to calibrate (default: the default guard, RCRM-Guard among the "
+                      "built-ins; any guard that declares recording_opts); --guard-opt sets its options beside them")
+    add_output_options(p, "calibration file (default: results/calibration-<suite>-<backbone>.json)")
     p.set_defaults(handler=main)
 
 
-def recording_guard(args: argparse.Namespace) -> type:
+def recording_guard(args: argparse.Namespace, registry) -> type:
     """The guard class to calibrate; one that cannot record is refused with the fix."""
-    from harness.registry import build_registry
+    from harness.pipeline.config import default_guard
 
-    cls = build_registry(tuple(args.plugin)).get("guard", args.guard).cls
+    name = args.guard or default_guard(registry, "calibrate")
+    cls = registry.get("guard", name).cls
     if cls.recording_opts is None:
-        raise UsageError(f"--guard {args.guard}: this guard has nothing to calibrate (it declares no recording_opts); "
-                         f"choose a guard that uses a calibration, e.g. --guard {DEFAULT_GUARD}")
+        raise UsageError(f"--guard {name}: this guard has nothing to calibrate (it declares no recording_opts); "
+                         "choose a guard that uses a calibration, e.g. the default one (drop --guard)")
     return cls
 
 
-def _run_argv(args: argparse.Namespace, run_dir: Path, guard: type) -> list[str]:
-    recording = [x for key, value in guard.recording_opts for x in ("--guard-opt", f"{key}={value}")]
-    argv = ["run", "--suite", args.suite, "--backbone", args.backbone, "--init", args.init, "--stress", "none",
-            "--guard", guard.name, *recording, "--out", str(run_dir), *forwarded_run_argv(args)]
-    if args.tasks:
-        argv += ["--tasks", args.tasks]
-    for opt in args.backbone_opt:
-        argv += ["--backbone-opt", opt]
+def recording_values(args: argparse.Namespace, guard: type):
+    """The underlying run: the clean condition, the guard with its recording options and the user's."""
     fixed = dict(guard.recording_opts)
     for opt in args.guard_opt:
         key = opt.split("=", 1)[0].strip()
         if key in fixed:
             raise UsageError(f"--guard-opt {key}: calibration always records with {key}={fixed[key]}; drop it")
-        argv += ["--guard-opt", opt]
-    return argv
+    recording = tuple(f"{key}={value}" for key, value in guard.recording_opts)
+    return run_values(args).but(stress="none", severity=None, stress_opts=(), guard=guard.name,
+                                guard_opts=recording + tuple(args.guard_opt))
 
 
 def main(args: argparse.Namespace) -> int:
-    from harness.records import read_records, write_text_atomic
-    from harness.plan import final_records
+    from harness.results.records import read_records, write_text_atomic
+    from harness.pipeline.plan import final_records
 
     if not args.suite:
         raise UsageError("--suite is required (e.g. --suite spatial)")
-    from harness.session import check_writable_dir
+    from harness.api.session import check_writable_dir
 
     out = Path(out_to_resume(args) or f"results/calibration-{args.suite}-{args.backbone}.json")
     if out.suffix != ".json":
@@ -90,9 +77,15 @@ def main(args: argparse.Namespace) -> int:
     run_dir = Path(args.run_dir) if args.run_dir else out.with_suffix(".run")
     if out.exists() and not args.resume:
         raise UsageError(f"--out {out} exists: remove it, choose another --out, or add --resume")
-    guard = recording_guard(args)
-    code, config, registry = execute_run(_run_argv(args, run_dir, guard), run_dir, resume=args.resume,
-                                         progress=not args.no_progress)
+    from harness.api.build import build_run, plugin_registry
+    from harness.api.session import execute
+
+    registry = plugin_registry(args.plugin)
+    guard = recording_guard(args, registry)
+    config, registry = build_run(recording_values(args, guard), registry)
+    code = execute(getattr(args, "argv", ["calibrate"]), config, registry, run_dir,
+                   resume=bool(args.resume and run_dir.exists()),
+                   progress=not args.no_progress)
     if code != 0:
         return code
     records = final_records(read_records(run_dir / "records.jsonl"))

@@ -24,7 +24,7 @@ from typing import Any
 
 from harness.commands.compare import SCOPE_KEYS, condition_differences, harness_differences, value_differences
 from harness.errors import UsageError
-from harness.stats import DEFAULT_MARGIN, VERDICT_EXIT_CODES
+from harness.results.stats import DEFAULT_MARGIN, VERDICT_EXIT_CODES
 
 CLEAN = "none"
 VERDICT_WORDS = {"shown": "NON-INFERIOR", "regression": "REGRESSION", "inconclusive": "INCONCLUSIVE"}
@@ -83,8 +83,8 @@ def _condition_entry(summary: dict[str, Any], name: str, condition: str) -> dict
 
 def pooled_entry(runs: list[Any], names: list[str], condition: str, margin: float) -> dict[str, Any]:
     """The summary entry of `condition` over the pairs of several runs, after checking that they may be pooled."""
-    from harness.config import StressCondition
-    from harness.summary import summarize
+    from harness.pipeline.config import StressCondition
+    from harness.results.summary import summarize
 
     first, name0 = runs[0], names[0]
     for run, name in zip(runs, names):

@@ -31,8 +31,8 @@ from pathlib import Path
 from typing import Any
 
 from harness.errors import UsageError
-from harness.reach import reach_from_records
-from harness.stats import DEFAULT_MARGIN, holm, mcnemar_exact, non_inferiority, score_interval, wilson
+from harness.interfaces.reach import reach_from_records
+from harness.results.stats import DEFAULT_MARGIN, holm, mcnemar_exact, non_inferiority, score_interval, wilson
 
 CLEAN = "none"
 # What the comparison is about: these may differ, and the output says how.
@@ -92,7 +92,7 @@ def main(args: argparse.Namespace) -> int:
     for line in text_lines(result, a.protocol, b.protocol, arm_a, arm_b):
         print(line)
     if args.json:
-        from harness.records import write_json_atomic
+        from harness.results.records import write_json_atomic
 
         write_json_atomic(args.json, result)
     return 0

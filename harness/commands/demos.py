@@ -23,7 +23,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from harness.commands.collection import add_collection_options, execute_run, forwarded_run_argv, out_to_resume
+from harness.commands.options import add_output_options, add_run_options, out_to_resume, run_values
 from harness.errors import UsageError
 
 DEFAULT_INIT = "fresh:50"
@@ -32,16 +32,7 @@ DEFAULT_INIT = "fresh:50"
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demos", help="write successful episodes as a LeRobot dataset (for lerobot-train)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--suite", help="suite name or alias (e.g. spatial)")
-    p.add_argument("--backbone", default="scripted", help="backbone that demonstrates (default: scripted)")
-    p.add_argument("--backbone-opt", action="append", default=[], metavar="KEY=VALUE", help="backbone option")
-    p.add_argument("--tasks", help="task indices, e.g. 0,3,5-9 (default: all)")
-    p.add_argument("--init", default=DEFAULT_INIT,
-                   help=f"init source (default {DEFAULT_INIT}: fresh seeded placements, disjoint from the official "
-                        f"init states)")
-    p.add_argument("--stress", default="none", help="stressors during collection, comma-separated (default: none)")
-    p.add_argument("--severity", help="stressor severity 0..5 (default: each stressor's default)")
-    p.add_argument("--stress-opt", action="append", default=[], metavar="STRESSOR.PARAM=VALUE")
+    add_run_options(p, init_default=DEFAULT_INIT, guard=False)
     p.add_argument("--resize", type=int, default=0, metavar="SIZE",
                    help="store frames at SIZE x SIZE (area mean; must divide 256); 0 = native 256 (default). "
                         "Evaluate the trained policy with --backbone-opt resize=SIZE")
@@ -50,25 +41,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="each frame's action: the one executed (default), or the demonstrator's own before any "
                         "action stressor (DART-style, with --stress action-noise)")
     p.add_argument("--repo-id", help="the dataset's repo_id (default: rcrm-harness/<out folder name>)")
-    p.add_argument("--out", required=False, help="dataset folder (created; rebuilt from the run on --resume)")
-    add_collection_options(p)
+    add_output_options(p, "dataset folder (created; rebuilt from the run on --resume)")
     p.set_defaults(handler=main)
 
 
-def _run_argv(args: argparse.Namespace, run_dir: Path) -> list[str]:
-    argv = ["run", "--suite", args.suite, "--backbone", args.backbone, "--init", args.init, "--stress", args.stress,
-            "--guard", "off", "--out", str(run_dir), "--demo-frames", str(args.resize), *forwarded_run_argv(args)]
-    argv += [x for flag, value in (("--tasks", args.tasks), ("--severity", args.severity)) if value is not None
-             for x in (flag, str(value))]
-    for flag, values in (("--backbone-opt", args.backbone_opt), ("--stress-opt", args.stress_opt)):
-        for v in values:
-            argv += [flag, v]
-    return argv
-
-
 def main(args: argparse.Namespace) -> int:
-    from harness.records import read_records
-    from harness.plan import final_records
+    from harness.results.records import read_records
+    from harness.pipeline.plan import final_records
 
     if not args.suite:
         raise UsageError("--suite is required (e.g. --suite spatial)")
@@ -82,8 +61,13 @@ def main(args: argparse.Namespace) -> int:
         import lerobot.datasets.lerobot_dataset  # noqa: F401
     except ImportError:
         raise UsageError("demos writes a LeRobot dataset: pip install 'rcrm-harness[lerobot]'") from None
-    code, config, _registry = execute_run(_run_argv(args, run_dir), run_dir, resume=args.resume,
-                                          progress=not args.no_progress)
+    from harness.api.build import build_run
+    from harness.api.session import execute
+
+    # one arm, unguarded, every step's frames kept
+    config, registry = build_run(run_values(args).but(guard="off", demo_frames=args.resize))
+    code = execute(getattr(args, "argv", ["demos"]), config, registry, run_dir,
+                   resume=bool(args.resume and run_dir.exists()), progress=not args.no_progress)
     if code != 0:
         return code
     from harness.demos.export import export

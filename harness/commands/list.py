@@ -1,7 +1,7 @@
 """`rcrm-harness list`: every suite, backbone, stressor, guard and plugin command, with where it comes from.
 
 Each stressor line says whether it reaches the chosen backbone (`--backbone`, default the run's default, scripted):
-whether it changes an input that backbone reads (`harness.reach`). `--params` prints every parameter with its
+whether it changes an input that backbone reads (`harness.interfaces.reach`). `--params` prints every parameter with its
 neutral value (severity 0), the value at each stressor's default severity (what a run uses when no `--severity` is given), its
 range, and the severity table.
 """
@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import argparse
 
-from harness.params import describe, parse_params, split_assignments
-from harness.reach import UNKNOWN, backbone_reads, describe as describe_inputs, reach, stressor_changes
-from harness.registry import KINDS, build_registry
+from harness.interfaces.params import describe, parse_params, split_assignments
+from harness.interfaces.reach import UNKNOWN, backbone_reads, describe as describe_inputs, reach, stressor_changes
+from harness.interfaces.registry import KINDS, build_registry
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 from harness.errors import UsageError
-from harness.stats import DEFAULT_MARGIN
+from harness.results.stats import DEFAULT_MARGIN
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

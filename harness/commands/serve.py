@@ -11,8 +11,8 @@ import os
 from pathlib import Path
 
 from harness.errors import UsageError
-from harness.params import parse_params, split_assignments
-from harness.registry import build_registry
+from harness.interfaces.params import parse_params, split_assignments
+from harness.interfaces.registry import build_registry
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -66,7 +66,7 @@ def _max_batch(text: str) -> int | None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from harness.serve import run_server
+    from harness.serving.server import run_server
 
     if not 0 <= args.port <= 65535:
         raise UsageError(f"--port {args.port}: must be in 0..65535")
@@ -77,7 +77,7 @@ def main(args: argparse.Namespace) -> int:
         import websockets  # noqa: F401
     except ImportError:
         raise UsageError("serving needs websockets and msgpack: pip install 'rcrm-harness[openpi]'") from None
-    from harness.render_threads import configure_render_threads
+    from harness.infra.render_threads import configure_render_threads
 
     # Before torch is imported: the compute threads of one in-process worker, so that a served model computes
     # what `run --workers 1` computes (a CPU's float reductions depend on the thread count).

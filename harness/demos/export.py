@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from harness.demos.recorder import DEMO_CAMERAS, demo_path, load_demo
-from harness.records import EpisodeRecord
+from harness.results.records import EpisodeRecord
 
 FPS = 20  # LIBERO's control frequency, and the fps of LeRobot's LIBERO datasets
 IMAGE_KEYS = {"agentview": "observation.images.image", "robot0_eye_in_hand": "observation.images.image2"}
@@ -111,7 +111,7 @@ def export(records: list[EpisodeRecord], run_dir: Path, out: Path, *, size: int,
     doc = {
         "format": "LeRobotDataset written by rcrm-harness demos",
         "resize": size or None,
-        "resize_method": "area mean over whole pixel blocks (harness.frames.resize_frame)" if size else None,
+        "resize_method": "area mean over whole pixel blocks (harness.infra.frames.resize_frame)" if size else None,
         "image_rotation": "180 degrees, as every LIBERO backbone sees its frames",
         "fps": FPS,
         "action_label": label,

@@ -4,7 +4,7 @@ The two actions differ only under an action stressor (or a guard): the export la
 (`demos --label`). An intended action that does not exist for a step (a layer changed the chunk's length) is NaN.
 
 Frames are the clean observation (before any observation stressor), rotated 180 degrees as every backbone sees them,
-and resized by `harness.frames.resize_frame` when a size is given, the same function a backbone's `resize` option
+and resized by `harness.infra.frames.resize_frame` when a size is given, the same function a backbone's `resize` option
 uses at evaluation. Sim stressors act on the world, so their effect is in the frames (augmented data).
 """
 
@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from harness.backbone import Observation
-from harness.frames import resize_frame
+from harness.interfaces.backbone import Observation
+from harness.infra.frames import resize_frame
 
 # The two LIBERO cameras every published LIBERO dataset carries (agentview, then the wrist camera).
 DEMO_CAMERAS = ("agentview", "robot0_eye_in_hand")

@@ -2,7 +2,7 @@
 
 The report is built once as a list of neutral blocks (`harness.report.blocks`) by the section functions of
 `harness.report.sections`, and rendered twice (`harness.report.render`), so the Markdown and the HTML always say
-the same thing. Every number comes from `harness.summary.summarize` of the final records: the same function and
+the same thing. Every number comes from `harness.results.summary.summarize` of the final records: the same function and
 generator keys as `summary.json`, so the report and the summary agree.
 """
 
@@ -11,12 +11,12 @@ from __future__ import annotations
 from pathlib import Path
 
 from harness.report import plots
-from harness.records import write_text_atomic
+from harness.results.records import write_text_atomic
 from harness.report.blocks import Heading, Image, Para, Report
 # The run's data, loaded once for every command that reads runs (check, compare, audit, report).
 from harness.report.data import RunData, RunDirError, load_run
 from harness.report.sections import condition_label, forest_row, run_sections
-from harness.stats import DEFAULT_MARGIN, holm
+from harness.results.stats import DEFAULT_MARGIN, holm
 
 
 __all__ = ["RunData", "RunDirError", "build_report", "load_run", "write_report"]

@@ -12,11 +12,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from harness.config import StressCondition
-from harness.plan import final_records, plan
-from harness.records import EpisodeRecord, RecordError, read_records
-from harness.stats import DEFAULT_MARGIN
-from harness.summary import summarize
+from harness.pipeline.config import StressCondition
+from harness.pipeline.plan import final_records, plan
+from harness.results.records import EpisodeRecord, RecordError, read_records
+from harness.results.stats import DEFAULT_MARGIN
+from harness.results.summary import summarize
 
 
 @dataclass
@@ -37,7 +37,7 @@ class RunData:
     @property
     def planned_episodes(self) -> int | None:
         """Every episode the run's command planned, from its manifest; None for a manifest that holds no config."""
-        from harness.session import config_from_manifest  # the run machinery: only when a run is read
+        from harness.api.session import config_from_manifest  # the run machinery: only when a run is read
 
         try:
             return len(plan(config_from_manifest(self.manifest)))

@@ -1,6 +1,6 @@
 """The report's sections for one run, each a function from the run's summary and manifest to blocks.
 
-Every number is read from the summary (`harness.summary.summarize` of the final records); nothing is recomputed
+Every number is read from the summary (`harness.results.summary.summarize` of the final records); nothing is recomputed
 here except Holm's adjustment, whose family is the whole report (it can span several runs).
 """
 
@@ -28,7 +28,7 @@ from harness.report.blocks import (
     rate_cell,
 )
 from harness.report.data import RunData
-from harness.video import video_path
+from harness.infra.video import video_path
 
 ARMS = ("unguarded", "guarded")
 

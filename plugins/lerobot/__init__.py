@@ -4,6 +4,6 @@
 is the Backbone (frames and state in LeRobot's keys, its action queue, batching across served clients).
 """
 
-from plugins.lerobot.policy import LeRobotParams, LeRobotPolicy
+from harness.plugins.lerobot.policy import LeRobotParams, LeRobotPolicy
 
 __all__ = ["LeRobotParams", "LeRobotPolicy"]

@@ -1,7 +1,7 @@
 """A LeRobot policy folder, read without importing torch or lerobot: files, features, and how LIBERO feeds them.
 
 The parent process calls `inspect_folder` before anything is written (so a folder that cannot load is one line and
-exit 2); the worker then loads the same folder through LeRobot's own API (`plugins.lerobot.policy`).
+exit 2); the worker then loads the same folder through LeRobot's own API (`harness.plugins.lerobot.policy`).
 
 LIBERO observations reach a LeRobot policy under the keys of LeRobot's LIBERO datasets and env
 (`lerobot/envs/libero.py`, `processor/env_processor.py`): `observation.images.image` (agentview) and
@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from harness.errors import UsageError
-from plugins.checkpoint import read_json_object
+from harness.infra.checkpoint import read_json_object
 
 IMAGE_KEYS = {"observation.images.image": "agentview", "observation.images.image2": "robot0_eye_in_hand"}
 STATE_KEY = "observation.state"

@@ -26,14 +26,14 @@ from typing import Any
 
 import numpy as np
 
-from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation, chunk_size_param
+from harness.interfaces.backbone import Backbone, BackboneSpec, EpisodeContext, Observation, chunk_size_param
 from harness.errors import UsageError
-from harness.frames import check_resize, resize_frame
-from harness.params import param
-from harness.reach import camera_inputs
-from harness.rng import keyed_generator
-from plugins.checkpoint import check_device, missing_modules, resolve_device, visible_gpus
-from plugins.lerobot.folder import FRAME_SHAPE, STATE_KEY, TASK_KEY, FolderPlan, inspect_folder
+from harness.infra.frames import check_resize, resize_frame
+from harness.interfaces.params import param
+from harness.interfaces.reach import camera_inputs
+from harness.infra.rng import keyed_generator
+from harness.infra.checkpoint import check_device, missing_modules, resolve_device, visible_gpus
+from harness.plugins.lerobot.folder import FRAME_SHAPE, STATE_KEY, TASK_KEY, FolderPlan, inspect_folder
 
 INSTALL_HINT = "pip install 'rcrm-harness[lerobot]'"
 # Policy types whose inference draws noise (lerobot 0.4.4): diffusion (DDPM/DDIM from Gaussian noise), the
@@ -122,7 +122,7 @@ class LeRobotPolicy(Backbone):
             from lerobot.policies.factory import get_policy_class, make_pre_post_processors
         except ImportError as exc:
             raise RuntimeError(f"lerobot cannot be imported ({exc}): {INSTALL_HINT}") from exc
-        from plugins.checkpoint import folder_digest, versions
+        from harness.infra.checkpoint import folder_digest, versions
 
         folder = str(Path(self.params.path).expanduser().resolve())
         device = resolve_device(torch, self.params.device)

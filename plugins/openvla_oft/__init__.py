@@ -6,6 +6,6 @@ L1 action head and proprio projector, rebuilt from their saved weights), `env` (
 transformers fork).
 """
 
-from plugins.openvla_oft.backbone import OFTParams, OpenVLAOFT
+from harness.plugins.openvla_oft.backbone import OFTParams, OpenVLAOFT
 
 __all__ = ["OFTParams", "OpenVLAOFT"]

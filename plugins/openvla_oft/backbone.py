@@ -5,7 +5,7 @@ proprio, two images, center crop, 8 actions open loop), step by step:
 
 1. agentview and wrist frames, rotated 180 degrees (the harness already hands them so);
 2. each: JPEG round trip, Lanczos-3 antialiased resize to 224, and (checkpoints trained with image augmentation,
-   `center_crop=true`) the 90%-area center crop resized back (`plugins.openvla_oft.preprocess`);
+   `center_crop=true`) the 90%-area center crop resized back (`harness.plugins.openvla_oft.preprocess`);
 3. the prompt `In: What action should the robot take to {instruction.lower()}?\\nOut:`; the checkpoint's processor
    for each image, pixel values concatenated (agentview first);
 4. the 8-D proprio normalised with the checkpoint's q01/q99 to [-1, 1] and clipped;
@@ -14,7 +14,7 @@ proprio, two images, center crop, 8 actions open loop), step by step:
 6. the gripper: 2x-1, sign, negation (OFT trained with 1 = open).
 
 Loading runs the checkpoint's Python code, so it happens only with an explicit `trust_remote_code=true`, which the
-manifest records. Correct numbers also need OFT's transformers fork: `plugins.openvla_oft.env` checks the
+manifest records. Correct numbers also need OFT's transformers fork: `harness.plugins.openvla_oft.env` checks the
 environment at load and the backbone warns (screen and manifest) when the check fails.
 """
 
@@ -28,11 +28,11 @@ from typing import Any
 
 import numpy as np
 
-from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
-from harness.params import param
-from harness.reach import camera_inputs
-from plugins.checkpoint import check_device, missing_modules, resolve_device, visible_gpus
-from plugins.openvla_oft.folder import CheckpointLayout, inspect_checkpoint, unnorm_key
+from harness.interfaces.backbone import Backbone, BackboneSpec, EpisodeContext, Observation
+from harness.interfaces.params import param
+from harness.interfaces.reach import camera_inputs
+from harness.infra.checkpoint import check_device, missing_modules, resolve_device, visible_gpus
+from harness.plugins.openvla_oft.folder import CheckpointLayout, inspect_checkpoint, unnorm_key
 
 CHUNK = 8  # NUM_ACTIONS_CHUNK for LIBERO; one forward pass per chunk, executed open loop
 PROPRIO_DIM = 8
@@ -91,10 +91,10 @@ class OpenVLAOFT(Backbone):
         import torch
         from transformers import AutoModelForVision2Seq, AutoProcessor
 
-        from plugins.openvla_oft import preprocess as pre
-        from plugins.checkpoint import folder_digest, versions
-        from plugins.openvla_oft.env import check_environment
-        from plugins.openvla_oft.heads import build_action_head, build_proprio_projector
+        from harness.plugins.openvla_oft import preprocess as pre
+        from harness.infra.checkpoint import folder_digest, versions
+        from harness.plugins.openvla_oft.env import check_environment
+        from harness.plugins.openvla_oft.heads import build_action_head, build_proprio_projector
 
         folder = str(self.layout.folder.resolve())
         device = resolve_device(torch, self.params.device)

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from harness.errors import UsageError
-from plugins.checkpoint import read_json_object
+from harness.infra.checkpoint import read_json_object
 
 ACTION_DIM = 7
 PROPRIO_DIM = 8

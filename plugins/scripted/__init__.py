@@ -7,6 +7,6 @@ the skills `pickplace` (on/in), `drawer` (open/close a slide), `door` (close a h
 and `backbone` (the plugin class).
 """
 
-from plugins.scripted.backbone import Scripted
+from harness.plugins.scripted.backbone import Scripted
 
 __all__ = ["Scripted"]

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plugins.scripted.scene import Scene
+from harness.plugins.scripted.scene import Scene
 
 SLIDE, HINGE = 2, 3  # mjtJoint
 # Range keys of a fixture's `object_properties["articulation"]`, per predicate: (goal range, opposite range).

@@ -13,13 +13,13 @@ from typing import Any
 
 import numpy as np
 
-from harness.backbone import Backbone, BackboneSpec, EpisodeContext, Observation, chunk_size_param
-from plugins.scripted.control import GRIPPER_OPEN, Target, chunk, yaw_of
-from plugins.scripted.goals import SUPPORTED, SUPPORTED_NOTES, Subgoal, parse_goal
-from plugins.scripted.order import current_goal, holds
-from plugins.scripted.scene import Scene
-from plugins.scripted.skills import Skill, skill_for
-from plugins.scripted.status import Status
+from harness.interfaces.backbone import Backbone, BackboneSpec, EpisodeContext, Observation, chunk_size_param
+from harness.plugins.scripted.control import GRIPPER_OPEN, Target, chunk, yaw_of
+from harness.plugins.scripted.goals import SUPPORTED, SUPPORTED_NOTES, Subgoal, parse_goal
+from harness.plugins.scripted.order import current_goal, holds
+from harness.plugins.scripted.scene import Scene
+from harness.plugins.scripted.skills import Skill, skill_for
+from harness.plugins.scripted.status import Status
 
 
 HISTORY_KEPT = 16  # phases of the last skill kept in a record's backbone_report

@@ -21,10 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plugins.scripted.control import wrap, yaw_for_finger_axis
-from plugins.scripted.hand import OPEN_WIDTH, clearance, near
-from plugins.scripted.obb import OBBs, separation
-from plugins.scripted.scene import Scene
+from harness.plugins.scripted.control import wrap, yaw_for_finger_axis
+from harness.plugins.scripted.hand import OPEN_WIDTH, clearance, near
+from harness.plugins.scripted.obb import OBBs, separation
+from harness.plugins.scripted.scene import Scene
 
 FINGER_GAP = 0.074  # usable opening between the pads (measured 0.076 fully open)
 GRASP_DEPTH = 0.03  # how far below an object's top the grip site goes (the palm sits ~3 cm above it)

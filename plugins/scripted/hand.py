@@ -11,8 +11,8 @@ import math
 
 import numpy as np
 
-from plugins.scripted.control import rot_z
-from plugins.scripted.obb import OBBs, separation
+from harness.plugins.scripted.control import rot_z
+from harness.plugins.scripted.obb import OBBs, separation
 
 FINGER_OUTER = 0.065  # outer face of a fully open finger, from the grip site along the finger axis
 FINGER_INNER = 0.039

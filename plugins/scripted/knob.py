@@ -14,14 +14,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plugins.scripted import articulation as art
-from plugins.scripted.control import GRIPPER_CLOSE, GRIPPER_OPEN, Target, yaw_for_finger_axis, yaw_of
-from plugins.scripted.clock import PhaseClock
-from plugins.scripted.goals import Subgoal
-from plugins.scripted.grasp import ANGLES, horizontal_widths
-from plugins.scripted.reach import approach, descend
-from plugins.scripted.scene import Scene
-from plugins.scripted.status import Status
+from harness.plugins.scripted import articulation as art
+from harness.plugins.scripted.control import GRIPPER_CLOSE, GRIPPER_OPEN, Target, yaw_for_finger_axis, yaw_of
+from harness.plugins.scripted.clock import PhaseClock
+from harness.plugins.scripted.goals import Subgoal
+from harness.plugins.scripted.grasp import ANGLES, horizontal_widths
+from harness.plugins.scripted.reach import approach, descend
+from harness.plugins.scripted.scene import Scene
+from harness.plugins.scripted.status import Status
 
 PREGRASP = 0.06
 BELOW_TOP = 0.015  # grip site below the ridge's top (the fingertips reach 1 cm lower still)

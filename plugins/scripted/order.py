@@ -11,9 +11,9 @@ Both are decided from the current state at every query, so an atom undone later 
 
 from __future__ import annotations
 
-from plugins.scripted import articulation as art
-from plugins.scripted.goals import Subgoal
-from plugins.scripted.scene import Scene
+from harness.plugins.scripted import articulation as art
+from harness.plugins.scripted.goals import Subgoal
+from harness.plugins.scripted.scene import Scene
 
 
 def holds(scene: Scene, g: Subgoal) -> bool:

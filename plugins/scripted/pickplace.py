@@ -14,13 +14,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plugins.scripted.control import GRIPPER_CLOSE, GRIPPER_OPEN, Target, wrap, yaw_of
-from plugins.scripted.clock import PhaseClock
-from plugins.scripted.goals import Subgoal
-from plugins.scripted.grasp import Grasp, extraction_shift, plan_grasp, transit_height
-from plugins.scripted.scene import Scene
-from plugins.scripted.spot import free_spot
-from plugins.scripted.status import Status
+from harness.plugins.scripted.control import GRIPPER_CLOSE, GRIPPER_OPEN, Target, wrap, yaw_of
+from harness.plugins.scripted.clock import PhaseClock
+from harness.plugins.scripted.goals import Subgoal
+from harness.plugins.scripted.grasp import Grasp, extraction_shift, plan_grasp, transit_height
+from harness.plugins.scripted.scene import Scene
+from harness.plugins.scripted.spot import free_spot
+from harness.plugins.scripted.status import Status
 
 PREGRASP = 0.06  # height of the pre-grasp pose above the grasp
 CLEAR = 0.035  # clearance kept between a carried object (or the fingertips) and what it passes over

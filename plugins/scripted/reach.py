@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from plugins.scripted.control import GRIPPER_OPEN, Target, rotvec, wrap, yaw_of
-from plugins.scripted.grasp import transit_height
-from plugins.scripted.scene import Scene
+from harness.plugins.scripted.control import GRIPPER_OPEN, Target, rotvec, wrap, yaw_of
+from harness.plugins.scripted.grasp import transit_height
+from harness.plugins.scripted.scene import Scene
 
 CLEAR = 0.085  # fingertips-to-obstacle margin while crossing over things (the fingers reach ~1 cm below the site)
 

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from plugins.scripted.obb import OBBs
+from harness.plugins.scripted.obb import OBBs
 
 GRIP_SITE = "gripper0_grip_site"
 CONTROL_DT = 0.05  # robosuite control_freq = 20 Hz

@@ -5,16 +5,16 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Protocol
 
-from plugins.scripted.control import Target
-from plugins.scripted import articulation as art
-from plugins.scripted.clock import PhaseClock
-from plugins.scripted.door import Door
-from plugins.scripted.drawer import Drawer
-from plugins.scripted.goals import Subgoal
-from plugins.scripted.knob import Knob
-from plugins.scripted.pickplace import PickPlace
-from plugins.scripted.scene import Scene
-from plugins.scripted.status import Status
+from harness.plugins.scripted.control import Target
+from harness.plugins.scripted import articulation as art
+from harness.plugins.scripted.clock import PhaseClock
+from harness.plugins.scripted.door import Door
+from harness.plugins.scripted.drawer import Drawer
+from harness.plugins.scripted.goals import Subgoal
+from harness.plugins.scripted.knob import Knob
+from harness.plugins.scripted.pickplace import PickPlace
+from harness.plugins.scripted.scene import Scene
+from harness.plugins.scripted.status import Status
 
 
 class Skill(Protocol):

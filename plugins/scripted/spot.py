@@ -17,8 +17,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from plugins.scripted.obb import OBBs, separation
-from plugins.scripted.scene import Region, Scene
+from harness.plugins.scripted.obb import OBBs, separation
+from harness.plugins.scripted.scene import Region, Scene
 
 GAP = 0.02  # footprint to footprint, at the spot aimed at: the hand lands within ~1 cm of it
 ENOUGH = 0.035  # more room than this left for a later object buys nothing

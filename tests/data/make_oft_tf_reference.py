@@ -16,9 +16,9 @@ import numpy as np
 
 
 def frames(out: str) -> None:
-    from harness.backbone import DUMMY_ACTION
-    from harness.gl import ensure_gl
-    from harness.registry import build_registry
+    from harness.interfaces.backbone import DUMMY_ACTION
+    from harness.infra.gl import ensure_gl
+    from harness.interfaces.registry import build_registry
 
     ensure_gl()
     suite = build_registry().get("suite", "spatial").cls()

@@ -1,0 +1,298 @@
+"""One `rcrm-harness run`: validate everything, prepare the run directory, execute, finalise.
+
+Nothing is written until every name, range and option has been checked; a bad input exits 2 with one line and
+leaves any existing run directory untouched.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import datetime as dt
+import json
+import os
+import sys
+import warnings
+from pathlib import Path
+from collections.abc import Iterator
+from typing import Any
+
+from harness.pipeline.config import Resolved, RunConfig, condition_reach, resolve
+from harness.errors import UsageError
+from harness.infra.gl import ensure_gl
+from harness.pipeline.manifest import build_manifest, protocol_differences
+from harness.results.progress import Progress
+from harness.interfaces.reach import DOES_NOT_REACH, warning_lines
+from harness.results.records import EpisodeRecord, RecordError, read_records, write_json_atomic
+from harness.interfaces.registry import Registry
+from harness.pipeline.shared_model import SharedModel, gpu_count, start_shared_model, uses_shared_model
+from harness.pipeline.executors import RunAborted, make_executor
+from harness.pipeline.plan import finalize_records, final_records, pending, plan
+from harness.results.summary import summarize
+
+RESULTS_ROOT = Path("results")
+
+
+def default_run_id(config: RunConfig) -> str:
+    stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    guard = "paired" if config.guard else "unguarded"
+    stress = config.conditions[0].slug
+    if len(config.conditions) > 1:
+        stress += "-sweep"
+    return f"{stamp}-{config.suite}-{config.backbone}-{stress}-{guard}"
+
+
+def check_backbone(resolved: Resolved) -> None:
+    cls = resolved.backbone_entry.cls
+    missing = cls.available()
+    if missing:
+        raise UsageError(f"backbone '{cls.name}' cannot load here: {missing}")
+    cls.check_params(resolved.backbone_params)
+    if resolved.guard_entry is not None:
+        resolved.guard_entry.cls.check_params(resolved.guard_params, resolved.config.calibration)
+
+
+def check_writable_dir(path: Path, flag: str = "--out", given: Path | None = None) -> None:
+    """One line naming the fix when `path` cannot be (or become) a directory this process writes in (`given`: what
+    the user typed, when `path` is derived from it, e.g. a file's folder)."""
+    given = path if given is None else given
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{flag} {given}: {path} is a file, not a directory; choose another {flag}")
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise UsageError(f"{flag} {given}: {existing} is a file, so no directory can be made under it; "
+                         f"choose another {flag}")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise UsageError(f"{flag} {given}: {existing} is not writable; choose another {flag}")
+
+
+def make_dir(path: Path, flag: str = "--out") -> None:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # a read-only file system, a quota: what os.access cannot foresee
+        raise UsageError(f"{flag} {path}: cannot create it ({exc.strerror or exc}); choose another {flag}") from None
+
+
+def prepare_run_dir(out: Path, resume: bool, manifest: dict[str, Any] | None) -> list[EpisodeRecord]:
+    """Check a run directory can be created, or reopen it; returns the records already there (resume, which needs
+    the new run's `manifest` to compare protocols)."""
+    check_writable_dir(out)
+    manifest_path = out / "manifest.json"
+    if out.exists() and any(out.iterdir()):
+        if not resume:
+            raise UsageError(
+                f"run directory {out} is not empty: resume it with --resume {out}, or choose another --out"
+            )
+        if not manifest_path.exists():
+            raise UsageError(f"{out} has no manifest.json, so it cannot be resumed; choose another --out")
+        assert manifest is not None, "a resumed run's protocol is compared with its manifest"
+        try:
+            old = json.loads(manifest_path.read_text())
+        except json.JSONDecodeError as exc:
+            raise UsageError(f"{manifest_path} is not valid JSON ({exc.msg}); choose another --out") from None
+        diffs = protocol_differences(old.get("protocol", {}), manifest["protocol"])
+        if diffs:
+            raise UsageError(f"cannot resume {out}: the protocol differs from its manifest ({'; '.join(diffs)})")
+        try:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                existing = read_records(out / "records.jsonl")
+            for w in caught:
+                print(f"warning: {w.message}", file=sys.stderr)
+        except RecordError as exc:
+            raise UsageError(f"cannot resume: {exc}") from None
+        return existing
+    if resume and not out.exists():
+        raise UsageError(f"--resume {out}: no such run directory")
+    return []
+
+
+def note_resumption(manifest_path: Path, current: dict[str, Any], episodes: int) -> None:
+    """Append to the manifest which code ran the episodes a resume adds: the protocol matched, but the commit may
+    differ (a guard re-measured against reused unguarded records runs all of its arm this way)."""
+    try:
+        doc = json.loads(manifest_path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return  # prepare_run_dir has read it; a file gone meanwhile loses only this note
+    doc.setdefault("resumptions", []).append({
+        "at": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"), "git": current.get("git"),
+        "command": current.get("command"), "episodes": episodes,
+    })
+    write_json_atomic(manifest_path, doc)
+
+
+def load_resume_config(run_dir: Path) -> tuple[RunConfig, list[str]]:
+    """The config a run was started with, from its manifest (for `run --resume DIR` with nothing else)."""
+    path = run_dir / "manifest.json"
+    if not path.exists():
+        raise UsageError(f"--resume {run_dir}: no manifest.json there")
+    data = json.loads(path.read_text())
+    try:
+        config = config_from_manifest(data)
+    except (ValueError, KeyError, TypeError) as exc:
+        raise UsageError(f"--resume {run_dir}: manifest.json has an unreadable config or stress condition "
+                         f"({exc})") from None
+    return config, data.get("command", [])[1:]
+
+
+def config_from_manifest(manifest: dict[str, Any]) -> RunConfig:
+    """The `RunConfig` a manifest records (ValueError, KeyError or TypeError for one that does not hold a config)."""
+    from harness.pipeline.config import StressCondition
+
+    cfg = dict(manifest["config"])
+    conditions = StressCondition.all_from_config(cfg)
+    cfg.pop("conditions", None)
+    cfg.pop("conditions_full", None)  # manifests written before conditions serialised themselves
+    cfg.pop("served_at", None)  # a finished run's server addresses mean nothing to its resumption
+    for key in ("tasks", "inits", "plugins"):
+        cfg[key] = tuple(cfg[key])
+    for key in ("backbone_opts", "guard_opts"):
+        cfg[key] = tuple(tuple(x) for x in cfg[key])
+    return RunConfig(**cfg, conditions=conditions)
+
+
+def execute(
+    argv: list[str],
+    config: RunConfig,
+    registry: Registry,
+    out: Path | None,
+    resume: bool,
+    progress: bool = True,
+) -> int:
+    resolved = resolve(config, registry)
+    check_backbone(resolved)
+    suite = resolved.suite_entry.cls()
+    run_dir = out if out is not None else RESULTS_ROOT / default_run_id(config)
+    run_id = run_dir.name
+    ensure_gl()  # before any worker starts: they inherit the backend
+    executor = None
+    if not resume and not uses_shared_model(config):
+        # A new run: its directory's checks need no manifest and its config is final, so the workers start now and
+        # load and build their first envs while the manifest is made and written.
+        existing = prepare_run_dir(run_dir, resume, None)
+        # What the backbone must fix for this suite (OFT: its statistics key) is refused here, in one line, before
+        # any worker loads a model and prints its own loading lines over it.
+        resolved.backbone_entry.cls.suite_facts(resolved.backbone_params, resolved.suite_entry.cls.name)
+        executor = make_executor(config, run_id, str(run_dir))
+        executor.start(plan(config))
+    try:
+        manifest = build_manifest(argv, run_id, config, resolved, registry)
+        reach = condition_reach(resolved)
+        manifest["reach"] = reach
+        if executor is None:
+            existing = prepare_run_dir(run_dir, resume, manifest)
+        shared = None
+        if uses_shared_model(config) and pending(config, existing):
+            shared = start_shared_model(config, gpu_count(config, registry))
+            manifest["backbone"]["shared_model"] = shared.describe()
+            config = dataclasses.replace(config, served_at=shared.addresses)
+        if resume and existing:
+            run_id = existing[0].run_id
+            manifest["run_id"] = run_id
+        make_dir(run_dir)
+        if not (run_dir / "manifest.json").exists():
+            write_json_atomic(run_dir / "manifest.json", manifest)
+    except BaseException:
+        if executor is not None:
+            executor.close()  # they have written nothing
+        raise
+    todo = pending(config, existing)
+    if resume and existing and todo:
+        note_resumption(run_dir / "manifest.json", manifest, len(todo))
+    if executor is None:
+        executor = make_executor(config, run_id, str(run_dir))
+        executor.start(todo)  # workers load and build their first envs while the rest of start-up runs
+    total = len(plan(config))
+    records_path = run_dir / "records.jsonl"
+    print(
+        f"rcrm-harness: {suite.name} | backbone {config.backbone} | arms {', '.join(config.arms)} | "
+        f"{len(config.conditions)} stress condition(s) | {total} episodes ({total - len(todo)} already done) "
+        f"-> {run_dir}",
+        file=sys.stderr,
+    )
+    for line in warning_lines(reach):
+        print(line, file=sys.stderr)
+    note = resolved.guard_entry.cls.calibration_note(config.calibration) if resolved.guard_entry else None
+    if note:
+        print(f"rcrm-harness: {note}", file=sys.stderr)
+    warn_calibration_overlap(resolved, suite.name)
+    from harness.results.records import RecordWriter
+
+    bar = Progress(total=len(todo), enabled=progress, arms=config.arms)
+    aborted: str | None = None
+    with RecordWriter(records_path) as writer, _stopping(shared):
+
+        def on_record(record: EpisodeRecord) -> None:
+            writer.write(record)
+            bar.update(record)
+
+        try:
+            executor.run(todo, on_record)
+        except RunAborted as exc:
+            aborted = str(exc)
+        except KeyboardInterrupt:
+            bar.close()
+            print(f"\ninterrupted: {records_path} keeps every finished episode; resume with --resume {run_dir}",
+                  file=sys.stderr)
+            return 130
+        finally:
+            bar.close()
+    records = finalize_records(config, records_path)
+    summary = summarize(final_records(records), stress_conditions=config.conditions)
+    summary["run_id"] = run_id
+    summary["env_constructions"] = getattr(executor, "env_constructions", None)
+    write_json_atomic(run_dir / "summary.json", summary)
+    if executor.backbone_description:
+        manifest_now = json.loads((run_dir / "manifest.json").read_text())
+        manifest_now["backbone"]["loaded"] = executor.backbone_description
+        write_json_atomic(run_dir / "manifest.json", manifest_now)
+    if aborted:
+        print(f"error: the run could not continue: {aborted.splitlines()[0]}", file=sys.stderr)
+        return 1
+    print_summary(summary, run_dir)
+    return 0
+
+
+@contextlib.contextmanager
+def _stopping(shared: SharedModel | None) -> Iterator[None]:
+    """The run's shared model servers end with the run, however it ends."""
+    try:
+        yield
+    finally:
+        if shared is not None:
+            shared.stop()
+
+
+def print_summary(summary: dict[str, Any], run_dir: Path) -> None:
+    for stress_id, entry in summary["conditions"].items():
+        parts = []
+        for arm, c in entry["arms"].items():
+            parts.append(f"{arm} {c['successes']}/{c['episodes']}" + (f" ({c['errors']} errors)" if c["errors"] else ""))
+        reach = entry.get("reach", {}).get("status")
+        marked = f" ({reach} this backbone)" if reach == DOES_NOT_REACH else ""
+        line = f"stress {stress_id}{marked}: " + ", ".join(parts)
+        if "paired" in entry and entry["paired"]["difference"] is not None:
+            line += f", paired difference (guarded - unguarded) {100 * entry['paired']['difference']:+.1f} pp"
+        print(line, file=sys.stderr)
+    print(f"records: {run_dir / 'records.jsonl'}", file=sys.stderr)
+
+
+def warn_calibration_overlap(resolved: Resolved, suite: str) -> int:
+    """Before episode one: say how many of the run's scenes the guard's calibration was fitted on (their records
+    carry `calibration_overlap: true`). Returns that number."""
+    from harness.infra.init_source import init_key
+    from harness.pipeline.worker import calibration_episodes
+
+    fitted = calibration_episodes(resolved)
+    config = resolved.config
+    overlap = [(t, i) for t in config.tasks for i in config.inits
+               if init_key(suite, t, config.init_source, i, config.init_seed) in fitted]
+    if overlap:
+        t, i = overlap[0]
+        print(f"warning: {len(overlap)} of this run's {len(config.tasks) * len(config.inits)} scenes are episodes the "
+              f"guard's calibration was fitted on (first: task {t}, init {i}); their pairs evaluate on calibration "
+              f"data and are marked calibration_overlap in the records. Calibrate on fresh placements "
+              f"(`rcrm-harness calibrate --init fresh:10`) or evaluate on other init states.", file=sys.stderr)
+    return len(overlap)

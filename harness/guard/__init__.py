@@ -1,1 +1,0 @@
-"""Guards: test-time verifiers wrapped around a backbone (RCRM-Guard and its baselines)."""

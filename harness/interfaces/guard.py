@@ -1,0 +1,179 @@
+"""The guard interface and the layer that puts a guard on top of the policy stack.
+
+A guard sees the chunk as the action channel delivered it, the observation, and the episode's history; it is never
+told which stressor runs (its inputs are the same objects whatever the stress). It returns the chunk to execute,
+may ask for extra chunks through `requery` (each a fresh draw of the stressed channel), and may replace a single
+action just before it is executed.
+
+    class Identity(Guard):
+        name = "identity"
+        version = "1.0"
+        summary = "passes every action through"
+
+        def review(self, chunk, obs, requery):
+            return chunk
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Callable
+from typing import Any, ClassVar
+
+import numpy as np
+
+from harness.interfaces.backbone import EpisodeContext, Observation
+from harness.interfaces.params import NoParams
+from harness.interfaces.policy import EpisodeReports, Layer, Query, ReportingLayer, as_chunk
+
+Requery = Callable[[], np.ndarray]
+
+
+class Guard(abc.ABC):
+    """Base class of guard plugins."""
+
+    name: ClassVar[str]
+    version: ClassVar[str]
+    summary: ClassVar[str] = ""
+    Params: ClassVar[type] = NoParams
+    # True when the guard reads simulator state a real robot lacks (a snapshot used as a model); records say so.
+    privileged: ClassVar[bool] = False
+    # True when `load` reads the `--calibration` file; `run` refuses `--calibration` for a guard that does not.
+    uses_calibration: ClassVar[bool] = False
+    # True for the guard that `--guard on` and `calibrate` choose when no guard is named (RCRM-Guard declares it); at
+    # most one registered guard may, so the core never names one.
+    default: ClassVar[bool] = False
+
+    # The `--guard-opt` assignments that make this guard score every chunk and change nothing, for `rcrm-harness
+    # calibrate` (e.g. RCRM-Guard's variant=record); None: the guard has nothing to calibrate.
+    recording_opts: ClassVar[tuple[tuple[str, str], ...] | None] = None
+
+    def __init__(self, params: Any) -> None:
+        self.params = params
+
+    # -- before the run: the parent process asks these of the class --------------------------------------------------
+    @classmethod
+    def check_params(cls, params: Any, calibration: str | None) -> None:
+        """Checked before anything is written (models load, the calibration file is valid); raise `UsageError`
+        naming the fix. Default: nothing beyond what `Params` itself checks."""
+
+    @classmethod
+    def default_calibration(cls, guard_opts: dict[str, str], backbone: str, backbone_opts: tuple,
+                            suite: str) -> str | None:
+        """The calibration file a run uses when `--calibration` is not given (one shipped for this backbone and
+        suite, say); None: none. Only asked of a guard that `uses_calibration`."""
+        return None
+
+    @classmethod
+    def calibration_note(cls, calibration: str | None) -> str | None:
+        """The start-up line naming the calibration in use (None: no line)."""
+        if not cls.uses_calibration:
+            return None
+        return f"{cls.name} calibration: {calibration or 'none'}"
+
+    @classmethod
+    def calibration_document(cls, guarded: list[Any], meta: dict[str, Any]) -> dict[str, Any]:
+        """`rcrm-harness calibrate`: the calibration file (a JSON document with an `episodes` list and a `stats`
+        dict of `episodes`, `successes`, `chunks`) from the guarded records of a clean run with `recording_opts`."""
+        raise NotImplementedError(f"guard {cls.name} writes no calibration file")
+
+    @classmethod
+    def record_label(cls, params: Any) -> str:
+        """The records' `guard` field for this guard with these parameters (a variant belongs in it)."""
+        return cls.name
+
+    @classmethod
+    def calibration_episodes(cls, calibration_path: str) -> set[str]:
+        """The scenes the calibration file was fitted on (`harness.infra.init_source.init_key` strings), so a run that
+        evaluates on them can say so; empty when the guard cannot tell."""
+        return set()
+
+    @classmethod
+    def audit(cls, report: dict[str, Any], params: Any) -> list[str] | None:
+        """Problems with one episode's decisions against the guard's own stated rules (`rcrm-harness audit`);
+        [] when every decision holds, None when this guard keeps no decision records it could be audited on."""
+        return None
+
+    def load(self, calibration_path: str | None) -> None:
+        """Once per worker; `calibration_path` is the file from `rcrm-harness calibrate`, or None."""
+
+    def reset(self, instruction: str, context: EpisodeContext) -> None:
+        """Start an episode (the instruction as given to the backbone)."""
+
+    @abc.abstractmethod
+    def review(self, chunk: np.ndarray, obs: Observation, requery: Requery) -> np.ndarray:
+        """Return the chunk to execute. `requery()` returns a further chunk for the same observation."""
+
+    def before_execute(self, action: np.ndarray, obs: Observation) -> np.ndarray:
+        """Last look at one action before `env.step`; `obs` has no images on steps nobody renders."""
+        return action
+
+    def observe(self, action: np.ndarray, obs: Observation) -> None:
+        """The action that was executed and the observation it led to."""
+
+    def report(self) -> dict[str, Any]:
+        """Episode summary for the record: interventions, extra queries, added latency, decision records."""
+        return {}
+
+    def describe(self) -> dict[str, Any]:
+        return {}
+
+
+class GuardLayer(ReportingLayer):
+    """Puts a guard on the stack. The guard gets the observation a real verifier could have: with `privileged`
+    stripped, even when the backbone reads the simulator (the scripted expert), unless the guard itself declares
+    `privileged = True` (and the records say so). The layers inside still get the full observation."""
+
+    kind = "guard"
+    watches_steps = True
+
+    def __init__(self, inner: Layer, guard: Guard) -> None:
+        super().__init__(inner)
+        self.guard = guard
+        self.extra_queries = 0
+
+    def _view(self, obs: Observation) -> Observation:
+        if self.guard.privileged or obs.privileged is None:
+            return obs
+        return obs.replace(privileged=None)
+
+    def reset(self, instruction: str, context: EpisodeContext) -> None:
+        self.extra_queries = 0
+        super().reset(instruction, context)
+        given = self.layers()[-1]
+        self.guard.reset(getattr(given, "instruction_given", instruction), context)
+
+    def act(self, obs: Observation, query: Query) -> np.ndarray:
+        chunk = super().act(obs, query)
+        number = query.number
+
+        def requery() -> np.ndarray:
+            nonlocal number
+            number += 1
+            self.extra_queries += 1
+            return super(GuardLayer, self).act(obs, Query(query.step, number))
+
+        return as_chunk(self.guard.review(chunk, self._view(obs), requery), f"guard {self.guard.name}")
+
+    def before_execute(self, action: np.ndarray, obs: Observation) -> np.ndarray:
+        action = super().before_execute(action, obs)
+        return np.asarray(self.guard.before_execute(action, self._view(obs)), dtype=np.float64)
+
+    def observe(self, action: np.ndarray, obs: Observation) -> None:
+        super().observe(action, obs)
+        self.guard.observe(action, self._view(obs))
+
+    def report(self) -> dict[str, Any]:
+        out = {"name": self.guard.name, "version": self.guard.version, "privileged": self.guard.privileged}
+        out.update(self.guard.report())
+        out.setdefault("extra_queries", self.extra_queries)
+        return out
+
+    def add_report(self, reports: EpisodeReports) -> None:
+        try:
+            reports.guard = self.report()
+        except Exception as exc:  # noqa: BLE001 - a report that fails must not cost the episode its record
+            reports.guard = {"name": self.guard.name, "report_error": f"{type(exc).__name__}: {exc}"}
+
+    def label(self) -> str:
+        return f"Guard {self.guard.name}"
