@@ -103,6 +103,7 @@ def run_episode(
     on_step: Callable[[Observation, np.ndarray, np.ndarray | None], None] | None = None,
     video_camera: str = "agentview",
     render: str = "on-demand",
+    privileged: bool | None = None,
 ) -> EpisodeOutcome:
     """Run one episode; never raises for anything that happens inside it.
 
@@ -110,6 +111,8 @@ def run_episode(
     in `spec.cameras + extra_cameras`, rendered at every step), the action then sent to the simulator, and the
     backbone's own action for that step (its chunk before any stress or guard layer; None where a layer changed the
     chunk's length, so that no action of the backbone's is the one for this step): the demonstration recorder's view.
+    `privileged`: whether observations carry the simulator view (default: what the backbone's spec declares; the
+    worker also asks for it for a guard that declares privileged access).
     """
     started = time.perf_counter()
     layers = policy.layers()
@@ -118,7 +121,7 @@ def run_episode(
     watched = any(layer.watches_steps for layer in layers)
     cameras = tuple(dict.fromkeys(spec.cameras + extra_cameras))
     every_step = render == "every-step" or on_frame is not None or on_step is not None
-    privileged = spec.privileged
+    privileged = spec.privileged if privileged is None else privileged
     executed: list[np.ndarray] = []
     steps = 0
     queries = 0

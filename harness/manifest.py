@@ -142,7 +142,9 @@ def build_manifest(
             "version": resolved.guard_entry.cls.version,
             "origin": resolved.guard_entry.origin.as_dict(),
             "options": dict(config.guard_opts),
-            "privileged": bool(resolved.guard_entry.cls.privileged),
+            "privileged": bool(resolved.guard_entry.cls.declares_privileged(resolved.guard_params)),
+            # the models and calibration it reads, by digest: what a result depends on beyond the options
+            "files": resolved.guard_entry.cls.input_files(resolved.guard_params, config.calibration),
         },
         "stress": {c.stress_id: resolved.describe_stress(c) for c in config.conditions},
         "plugins": [

@@ -106,6 +106,7 @@ class BackboneLayer(Layer):
         self._resamples = bool(backbone.stochastic)
         self._spec = None if self._resamples else backbone.spec()
         self._chunk_size = backbone.spec().chunk_size
+        self._privileged = backbone.spec().privileged
         self._last: tuple[int, bytes, np.ndarray] | None = None
         # The chunk the backbone itself proposed at the loop's last query (number 0), before any stress or guard
         # layer changed it: what a demonstration labels as the intended actions (`demos --label intended`).
@@ -132,6 +133,8 @@ class BackboneLayer(Layer):
         return h.digest()
 
     def act(self, obs: Observation, query: Query) -> np.ndarray:
+        if obs.privileged is not None and not self._privileged:
+            obs = obs.replace(privileged=None)  # there for a privileged guard; this backbone declared no such access
         key = b"" if self._resamples else self._input_key(obs)
         last = self._last
         if query.number > 0 and last is not None and last[0] == query.step and last[1] == key:

@@ -124,6 +124,9 @@ class EpisodeRunner:
         extra_cameras = tuple(
             c for s in stressors for c in getattr(s, "cameras", ()) if s.channel == "observation"
         )
+        guard = self.guard if spec.arm == "guarded" else None
+        if guard is not None:
+            extra_cameras = tuple(dict.fromkeys(extra_cameras + tuple(guard.cameras)))
         video = self._video(spec, policy)
         demo = self._demo(spec)
         if demo is not None:
@@ -142,6 +145,9 @@ class EpisodeRunner:
                 init_state,
                 task.instruction,
                 self.spec,
+                # A guard that declares privileged access gets the simulator view even over a backbone that reads
+                # cameras only (the backbone layer still strips it from such a backbone's observations).
+                privileged=bool(self.spec.privileged or (guard is not None and guard.privileged)),
                 sim_stressors=sims,
                 extra_cameras=extra_cameras,
                 action_bounds=cfg.action_bounds,

@@ -71,6 +71,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--address", help="Ray cluster to join, e.g. ray://head:10001 or auto (with --executor ray; "
                    "default: a private Ray instance on this machine with --workers CPUs)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (default: a bar with ETA on stderr)")
+    p.add_argument("--require-unprivileged", action="store_true",
+                   help="refuse, before anything is written, a backbone or guard that reads the simulator (a "
+                   "privileged expert or selector): for runs whose claim is what a deployed robot could do "
+                   "(default: privileged ones run, and their records say so)")
     p.set_defaults(handler=main)
 
 
@@ -199,4 +203,24 @@ def main(args: argparse.Namespace) -> int:
         registry = build_registry(config.plugins)
     else:
         config, registry = config_from_args(args)
+    if args.require_unprivileged:
+        refuse_privileged(config, registry)
     return execute(args.argv, config, registry, out, resume=args.resume is not None, progress=not args.no_progress)
+
+
+def refuse_privileged(config: RunConfig, registry: Registry) -> None:
+    """`--require-unprivileged`: one line naming what reads the simulator, raised before anything is written."""
+    from harness.config import resolve
+    from harness.session import check_backbone
+
+    resolved = resolve(config, registry)
+    check_backbone(resolved)
+    backbone = resolved.backbone_entry.cls(resolved.backbone_params)
+    if backbone.spec().privileged:
+        raise UsageError(f"--require-unprivileged: backbone {config.backbone} is privileged (it reads the simulator); "
+                         "run a backbone that reads cameras and proprio, or drop --require-unprivileged")
+    guard = resolved.guard_entry
+    if guard is not None and guard.cls.declares_privileged(resolved.guard_params):
+        label = guard.cls.record_label(resolved.guard_params)
+        raise UsageError(f"--require-unprivileged: guard {label} is privileged (it reads the simulator); choose a "
+                         "non-privileged guard or selector, or drop --require-unprivileged")

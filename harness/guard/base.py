@@ -38,6 +38,9 @@ class Guard(abc.ABC):
     Params: ClassVar[type] = NoParams
     # True when the guard reads simulator state a real robot lacks (a snapshot used as a model); records say so.
     privileged: ClassVar[bool] = False
+    # Cameras the guard reads at queries besides the backbone's (a verifier that looks at both); the worker renders
+    # them for the guarded arm. An instance may set it in `load()` when it depends on the parameters.
+    cameras: tuple[str, ...] = ()
     # True when `load` reads the `--calibration` file; `run` refuses `--calibration` for a guard that does not.
     uses_calibration: ClassVar[bool] = False
 
@@ -75,6 +78,13 @@ class Guard(abc.ABC):
         raise NotImplementedError(f"guard {cls.name} writes no calibration file")
 
     @classmethod
+    def declares_privileged(cls, params: Any) -> bool:
+        """Whether this guard with these parameters reads the simulator (a privileged selector, say); the manifest,
+        the records and `run --require-unprivileged` ask this. An instance whose access depends on its parameters
+        sets `self.privileged` to the same answer. Default: the class's `privileged`."""
+        return bool(cls.privileged)
+
+    @classmethod
     def record_label(cls, params: Any) -> str:
         """The records' `guard` field for this guard with these parameters (a variant belongs in it)."""
         return cls.name
@@ -90,6 +100,20 @@ class Guard(abc.ABC):
         """Problems with one episode's decisions against the guard's own stated rules (`rcrm-harness audit`);
         [] when every decision holds, None when this guard keeps no decision records it could be audited on."""
         return None
+
+    @classmethod
+    def auditor(cls, params: Any, calibration: str | None) -> Callable[[Any], list[str] | None]:
+        """The check `rcrm-harness audit` applies to each guarded record (an `EpisodeRecord`) of a run: its
+        problems, [] when every decision holds, None when the guard keeps nothing it could be audited on. Made once
+        per run (it may load the calibration and models; raise `UsageError` when it cannot). Default: `audit` on
+        the record's guard report."""
+        return lambda record: cls.audit(record.guard_report or {}, params)
+
+    @classmethod
+    def input_files(cls, params: Any, calibration: str | None) -> dict[str, dict[str, Any]]:
+        """The files this guard reads (models, calibration) by name, each with at least its `sha256`: the run's
+        manifest carries them, so a result names the exact files it depends on. Default: none."""
+        return {}
 
     def load(self, calibration_path: str | None) -> None:
         """Once per worker; `calibration_path` is the file from `rcrm-harness calibrate`, or None."""

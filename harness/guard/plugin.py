@@ -5,6 +5,7 @@ from __future__ import annotations
 from harness.guard.identity import IdentityGuard
 from harness.guard.rcrm import RcrmGuard
 from harness.guard.rcrm.rest.command import RestCommand
+from harness.guard.sample import SampleGuard
 from harness.hookspecs import hookimpl
 
 
@@ -12,6 +13,7 @@ from harness.hookspecs import hookimpl
 def register_guards(register) -> None:
     register(IdentityGuard)
     register(RcrmGuard)
+    register(SampleGuard)
 
 
 @hookimpl

@@ -33,6 +33,7 @@ from harness.params import param
 from harness.reach import camera_inputs
 from harness.rng import keyed_generator
 from plugins.checkpoint import check_device, missing_modules, resolve_device, visible_gpus
+from plugins.lerobot.latent import LATENT_CHOICES, PriorLatent
 from plugins.lerobot.folder import FRAME_SHAPE, STATE_KEY, TASK_KEY, FolderPlan, inspect_folder
 
 INSTALL_HINT = "pip install 'rcrm-harness[lerobot]'"
@@ -69,6 +70,9 @@ class LeRobotParams:
     temporal_ensemble: float = param(0.0, lo=0.0, hi=10.0, help="ACT only: query every step and execute the "
                                      "exponentially weighted mean of the overlapping chunks (lerobot's "
                                      "--policy.temporal_ensemble_coeff; 0.01 in the ACT paper); 0 = the checkpoint's own")
+    latent: str = param("zero", choices=LATENT_CHOICES, help="ACT only: zero (lerobot's inference, the default) or "
+                        "prior (z ~ N(0, I) from the keyed generator at each computation of a chunk: a stochastic "
+                        "backbone, whose re-queries are fresh samples)")
     resize: int = param(0, lo=0, hi=256, help="feed frames resized to SIZE x SIZE (area mean, exactly as `rcrm-harness "
                         "demos --resize SIZE` exported them); 0 = the native 256x256")
 
@@ -99,8 +103,14 @@ class LeRobotPolicy(Backbone):
             check_resize(params.resize)
         except ValueError as exc:
             raise UsageError(f"lerobot {exc}") from None
-        folder_plan(params)
+        plan = folder_plan(params)
         check_device(params.device)
+        if params.latent == "prior":
+            if plan.policy_type != "act":
+                raise UsageError(f"lerobot latent=prior: a {plan.policy_type} policy has no ACT latent; drop the option")
+            if params.query == "step" or plan.n_obs_steps > 1 or plan.temporal_ensemble:
+                raise UsageError("lerobot latent=prior: draws a latent per chunk, so it needs chunk queries; drop "
+                                 "query=step / temporal_ensemble")
 
     @classmethod
     def reads(cls, params: LeRobotParams) -> frozenset[str]:
@@ -145,7 +155,11 @@ class LeRobotPolicy(Backbone):
         # sample. In step mode a second select_action at one step would pop the policy's queue or push one
         # observation twice into its history: there a re-query is answered with the loop's action instead.
         self.stochastic = samples_at_inference(config) and not self.step_mode
-        self.max_batch = BATCH_LIMIT if self._batchable(config) else 1
+        self.latent = None
+        if self.params.latent == "prior":
+            self.latent = PriorLatent(policy.model, config.latent_dim)
+            self.stochastic = True
+        self.max_batch = BATCH_LIMIT if self._batchable(config) and self.latent is None else 1
         param0 = next(policy.parameters(), None)
         self._facts = {
             "policy_type": config.type,
@@ -157,6 +171,7 @@ class LeRobotPolicy(Backbone):
             "query_mode": "step" if self.step_mode else "chunk",
             "resize": self.params.resize or None,
             "stochastic": self.stochastic,
+            "latent": self.params.latent,
             "n_action_steps": self.n_action_steps,
             "temporal_ensemble_coeff": getattr(config, "temporal_ensemble_coeff", None),
             "n_obs_steps": self.plan.n_obs_steps,
@@ -202,7 +217,10 @@ class LeRobotPolicy(Backbone):
 
     def reset(self, instruction: str, context: EpisodeContext) -> None:
         self.instruction = instruction
+        self.context = context
         self.policy.reset()
+        if self.latent is not None:
+            self.latent.reset()
         # Diffusion and flow policies draw noise from torch's global generator: seed it per episode so the same run
         # repeats (the record's determinism), keyed like every other random choice in the harness.
         seed = keyed_generator(context.seed, context.suite, context.task_id, context.scene, "lerobot")
@@ -223,6 +241,8 @@ class LeRobotPolicy(Backbone):
     def act(self, obs: Observation) -> np.ndarray:
         batch = self.preprocessor(self.batch(obs))
         calls = 1 if self.step_mode else self.n_action_steps
+        if self.latent is not None:
+            self.latent.draw(self.context, obs.step)
         actions = []
         with self.torch.inference_mode():
             for _ in range(calls):

@@ -72,6 +72,11 @@ class Scripted(Backbone):
         return self._scene
 
     def act(self, obs: Observation) -> np.ndarray:
+        return self.plan(obs, self.params.chunk_size)
+
+    def plan(self, obs: Observation, n: int) -> np.ndarray:
+        """`n` actions from this state towards the current skill's target; the skill's clock advances as one query
+        of `chunk_size` actions (a labeller re-planning at every step asks for a longer chunk at chunk size 1)."""
         view = obs.privileged
         if view is None:
             raise RuntimeError("scripted: needs privileged simulator access (obs.privileged is None)")
@@ -91,7 +96,7 @@ class Scripted(Backbone):
                 skill = self._skills[goal] = skill_for(goal, scene, goals, pace=self.params.chunk_size / REFERENCE_CHUNK)
             target, self.last_status = skill.target(scene)
         return chunk(
-            scene.eef_pos(), scene.eef_vel(), scene.eef_mat(), scene.eef_angvel(), target, self.params.chunk_size
+            scene.eef_pos(), scene.eef_vel(), scene.eef_mat(), scene.eef_angvel(), target, n
         )
 
     def episode_report(self) -> dict[str, Any] | None:

@@ -1,0 +1,153 @@
+"""Selectors of the sample-and-verify guard: which of K candidate chunks to execute.
+
+The interface (fixed; a learned verifier implements the same):
+
+    @dataclass(frozen=True)
+    class QueryContext:          # what a deployed guard has at a query
+        images: dict[str, np.ndarray]   # camera name -> HxWx3 uint8 (both cameras, rotated as backbones get them)
+        proprio: np.ndarray              # the 8-D robot state vector the backbone sees
+        instruction: str
+        step: int
+
+    class Selector(Protocol):
+        name: str
+        privileged: bool        # True: reads the simulator (the expert); the guard and its records then say so
+        needs_images: bool      # True: the guard must have both cameras rendered at each query
+        def choose(self, ctx: QueryContext, candidates: np.ndarray, rng: np.random.Generator, obs) -> int: ...
+
+`candidates` is K x T x 7 (candidate 0 is the chunk the policy stack delivered); `rng` is keyed by (run seed,
+suite, task, scene, step), so a selector's random choice is the same in every run of the same command; `obs` is the
+guard's `Observation` (its `privileged` view is None unless the selector is privileged). `choose` returns an index
+in [0, K).
+
+Selectors are made by name from `SELECTORS`: name -> `SelectorEntry(make, privileged, check)`. `make(options)`
+builds one per worker; `check(options)`, when given, runs in the parent before anything is written and raises
+`UsageError` naming the fix. The learned verifier (`selector=verifier`) lives in `harness.guard.sample.verifier`,
+which provides `make_selector(options) -> Selector` and `check_options(options) -> None`; it is imported only when
+that selector is asked for, so this module does not depend on it.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from harness.errors import UsageError
+
+
+@dataclass(frozen=True)
+class QueryContext:
+    """What a deployed guard has at a query: both camera images, the proprio, the instruction, the step."""
+
+    images: dict[str, np.ndarray]
+    proprio: np.ndarray
+    instruction: str
+    step: int
+
+
+class Selector(Protocol):
+    name: str
+    privileged: bool
+    needs_images: bool
+
+    def choose(self, ctx: QueryContext, candidates: np.ndarray, rng: np.random.Generator, obs: Any) -> int: ...
+
+
+@dataclass(frozen=True)
+class SelectorOptions:
+    """What a selector is built from: `path` (`--guard-opt path=...`, a model file for selectors that read one) and,
+    for privileged selectors, the guard's expert labeller (None otherwise)."""
+
+    path: str = ""
+    expert: Any = None
+
+
+@dataclass(frozen=True)
+class SelectorEntry:
+    make: Callable[[SelectorOptions], Selector]
+    privileged: bool
+    check: Callable[[SelectorOptions], None] | None = None
+
+
+class FirstSelector:
+    """Candidate 0, the chunk the stack delivered: with it the guard executes what the unguarded arm executes (the
+    identity verifier of the A/A check)."""
+
+    name = "first"
+    privileged = False
+    needs_images = False
+
+    def choose(self, ctx: QueryContext, candidates: np.ndarray, rng: np.random.Generator, obs: Any) -> int:
+        return 0
+
+
+class RandomSelector:
+    """One of the same K candidates, drawn from the keyed generator: the equal-budget control of a verifier (is it
+    the verifier or the sampling?)."""
+
+    name = "random"
+    privileged = False
+    needs_images = False
+
+    def choose(self, ctx: QueryContext, candidates: np.ndarray, rng: np.random.Generator, obs: Any) -> int:
+        return int(rng.integers(0, len(candidates)))
+
+
+class ExpertSelector:
+    """The privileged ceiling: the candidate closest (`chunk_distance`) to the chunk the scripted expert plans from
+    this state. Where the expert cannot plan, candidate 0 (the guard's report says so at that query)."""
+
+    name = "expert"
+    privileged = True
+    needs_images = False
+
+    def __init__(self, expert: Any) -> None:
+        if expert is None:
+            raise ValueError("the expert selector needs the guard's expert labeller")
+        self.expert = expert
+
+    def choose(self, ctx: QueryContext, candidates: np.ndarray, rng: np.random.Generator, obs: Any) -> int:
+        label = self.expert.label(obs, candidates.shape[1])
+        if label is None:
+            return 0
+        return int(np.argmin(chunk_distances(candidates, label)))
+
+
+def chunk_distances(candidates: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Each candidate's distance to `reference` (T x 7): the mean over the chunk's steps of the 7-D L2 distance of
+    the actions (gripper included: a wrong gripper command costs 2 at that step)."""
+    diff = np.asarray(candidates, dtype=np.float64) - np.asarray(reference, dtype=np.float64)[None]
+    return np.linalg.norm(diff, axis=2).mean(axis=1)
+
+
+VERIFIER_MODULE = "harness.guard.sample.verifier"
+
+
+def _verifier_make(options: SelectorOptions) -> Selector:
+    return _verifier().make_selector(options)
+
+
+def _verifier_check(options: SelectorOptions) -> None:
+    _verifier().check_options(options)
+
+
+def _verifier() -> Any:
+    try:
+        return importlib.import_module(VERIFIER_MODULE)
+    except ModuleNotFoundError as exc:
+        if exc.name != VERIFIER_MODULE:
+            raise
+        raise UsageError("selector verifier: the learned verifier is not installed in this checkout "
+                         f"({VERIFIER_MODULE}); choose selector=first, random or expert") from None
+
+
+SELECTORS: dict[str, SelectorEntry] = {
+    "first": SelectorEntry(lambda options: FirstSelector(), privileged=False),
+    "random": SelectorEntry(lambda options: RandomSelector(), privileged=False),
+    "expert": SelectorEntry(lambda options: ExpertSelector(options.expert), privileged=True),
+    "verifier": SelectorEntry(_verifier_make, privileged=False, check=_verifier_check),
+}
