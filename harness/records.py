@@ -13,6 +13,7 @@ dropped, with a warning, so that resuming loses nothing that was written whole.
 from __future__ import annotations
 
 import dataclasses
+import gzip
 import json
 import os
 import tempfile
@@ -181,12 +182,16 @@ def record_from_json(line: str) -> EpisodeRecord:
 
 
 def read_records(path: str | os.PathLike[str], *, drop_torn_tail: bool = True) -> list[EpisodeRecord]:
-    """All records of a file. A malformed line raises `RecordError` naming its line number, except a final line
-    without its newline (a write cut short), which is dropped with a warning when `drop_torn_tail`."""
+    """All records of a file (gzip-compressed when its name ends in .gz, as a published run's are). A malformed line
+    raises `RecordError` naming its line number, except a final line without its newline (a write cut short), which
+    is dropped with a warning when `drop_torn_tail`."""
     p = Path(path)
     if not p.exists():
         return []
-    raw = p.read_bytes()
+    try:
+        raw = gzip.decompress(p.read_bytes()) if p.suffix == ".gz" else p.read_bytes()
+    except (OSError, EOFError) as exc:  # a truncated or corrupt .gz: one clear line, like a malformed record
+        raise RecordError(f"{p}: not a readable gzip file ({exc})") from None
     if not raw:
         return []
     lines = raw.split(b"\n")

@@ -59,19 +59,41 @@ class RunDirError(ValueError):
     """A directory that is not a readable run (no manifest, malformed records)."""
 
 
+def records_path(directory: Path) -> Path:
+    """records.jsonl, or records.jsonl.gz where only the compressed records are kept (a published run)."""
+    plain, packed = directory / "records.jsonl", directory / "records.jsonl.gz"
+    return packed if packed.exists() and not plain.exists() else plain
+
+
+def load_run_or_summary(directory: str | os.PathLike[str], **kwargs: Any) -> RunData:
+    """`load_run` where the run has records; for a published run too large to keep them, its manifest and the
+    summary.json the run wrote (then `records` is empty, and nothing is recomputed)."""
+    d = Path(directory)
+    if records_path(d).exists() or not (d / "summary.json").exists():
+        return load_run(d, **kwargs)
+    return RunData(d, _read_json(d / "manifest.json"), [], _read_json(d / "summary.json"))
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    if not path.exists():
+        raise RunDirError(f"{path.parent} is not a run directory (no {path.name})")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise RunDirError(f"{path} is not valid JSON ({exc.msg})") from None
+    if not isinstance(data, dict):
+        raise RunDirError(f"{path} holds no JSON object")
+    return data
+
+
 def load_run(directory: str | os.PathLike[str], *, margin: float = DEFAULT_MARGIN, n_resamples: int | None = None,
              with_summary: bool = True) -> RunData:
     """Manifest, final records and (unless `with_summary` is false) their summary, recomputed."""
     d = Path(directory)
     manifest_path = d / "manifest.json"
-    if not manifest_path.exists():
-        raise RunDirError(f"{d} is not a run directory (no manifest.json)")
+    manifest = _read_json(manifest_path)
     try:
-        manifest = json.loads(manifest_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise RunDirError(f"{manifest_path} is not valid JSON ({exc.msg})") from None
-    try:
-        records = final_records(read_records(d / "records.jsonl"))
+        records = final_records(read_records(records_path(d)))
     except RecordError as exc:
         raise RunDirError(str(exc)) from None
     if not records:
