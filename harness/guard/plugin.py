@@ -1,4 +1,5 @@
-"""Registers the built-in guards, and RCRM-Guard's own command (`rest`, its ReST loop)."""
+"""Registers the built-in guards, RCRM-Guard's own command (`rest`, its ReST loop) and the sample guard's
+(`verifier`, training its learned verifier)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ from harness.guard.identity import IdentityGuard
 from harness.guard.rcrm import RcrmGuard
 from harness.guard.rcrm.rest.command import RestCommand
 from harness.guard.sample import SampleGuard
+from harness.guard.sample.verifier_command import VerifierCommand
 from harness.hookspecs import hookimpl
 
 
@@ -19,3 +21,4 @@ def register_guards(register) -> None:
 @hookimpl
 def register_commands(register) -> None:
     register(RestCommand)
+    register(VerifierCommand)

@@ -1,0 +1,120 @@
+"""The verifier's training data, read from the sample guard's dumps (`harness.guard.sample.dump`).
+
+A query is kept when the guard had both camera images at it and the expert's label (the expert could plan from the
+state the policy reached); the card counts the rest. Each query's candidates are cut to that query's chunk length
+and held at their last action up to the longest chunk (`verifier_model.pad_chunks`, as the selector does at a query).
+The outcome of each episode comes from the run's records (a dump never sees it); an episode no record names keeps
+its ranking labels and has no outcome for the value head.
+
+Episodes are ordered by their file's sha256, so the same files give the same data (and the same weights) whatever
+their paths or the order of `--data`. The data digest is the sha256 of those file digests with their outcomes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from harness.backbone import CAMERAS
+from harness.errors import UsageError
+from harness.guard.sample.dump import read_episodes
+from harness.guard.sample.verifier_model import pad_chunks
+from harness.guard.sample.verifier_train import Queries
+
+
+@dataclass(frozen=True)
+class DumpSource:
+    """A dump folder and the records.jsonl files that hold its episodes' outcomes."""
+
+    folder: Path
+    records: tuple[Path, ...]
+
+
+def dump_sources(data: list[str], records: list[str] | None = None) -> list[DumpSource]:
+    """Dump folders from `--data`; their records are `records` if given, else a records.jsonl in the folder or
+    beside it (a dump written inside or next to its run's folder)."""
+    out = []
+    for item in data:
+        folder = Path(item)
+        if not folder.is_dir():
+            raise UsageError(f"--data {item}: not a folder (give the folder of a run's --guard-opt dump=DIR)")
+        if not any(p for p in folder.glob("*.npz") if not p.name.startswith(".")):
+            raise UsageError(f"--data {item}: no dumped episodes (*.npz) in it; run the sample guard with "
+                             f"--guard-opt dump={item}")
+        if records:
+            found = tuple(Path(r) for r in records)
+        else:
+            found = tuple(p for p in (folder / "records.jsonl", folder.parent / "records.jsonl") if p.is_file())
+        out.append(DumpSource(folder, found))
+    return out
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _queries_of(ep: dict[str, Any], episode_id: str, chunk_len: int) -> Queries | None:
+    keep = ep["has_images"] & ep["expert_ok"]
+    rows = np.flatnonzero(keep)
+    if not len(rows):
+        return None
+    cands, dists, valid = [], [], []
+    for q in rows:
+        t = int(ep["chunk_len"][q])
+        c = ep["candidates"][q, :, :t]
+        ok = np.isfinite(c).all(axis=(1, 2)) & np.isfinite(ep["distance"][q])
+        filled = np.where(ok[:, None, None], c, 0.0)
+        cands.append(pad_chunks(filled, chunk_len))
+        dists.append(np.where(ok, ep["distance"][q], np.inf))
+        valid.append(ok)
+    success = np.nan if ep["success"] is None else float(bool(ep["success"]))
+    images = np.stack([ep[cam][rows] for cam in CAMERAS], axis=1)
+    return Queries(images, ep["proprio"][rows].astype(np.float32), [ep["instruction"]] * len(rows),
+                   np.stack(cands), np.stack(dists), np.stack(valid), np.full(len(rows), success),
+                   [episode_id] * len(rows))
+
+
+def read_queries(sources: list[DumpSource]) -> tuple[Queries, dict[str, Any], str]:
+    """(the kept queries, counts for the card, the data digest)."""
+    from harness.guard.sample.verifier_train import concat
+
+    episodes = []
+    for src in sources:
+        for ep in read_episodes(src.folder, list(src.records)):
+            ep["sha256"] = _sha256(src.folder / ep["file"])
+            episodes.append(ep)
+    episodes.sort(key=lambda e: e["sha256"])
+    seen = Counter(e["sha256"] for e in episodes)
+    if max(seen.values(), default=1) > 1:
+        raise UsageError("--data: the same dumped episode is given twice (a folder named twice?)")
+    usable = [e for e in episodes if (e["has_images"] & e["expert_ok"]).any()]
+    if not usable:
+        raise UsageError("--data: no query has both images and the expert's label; run the guard with "
+                         "--guard-opt label=expert")
+    chunk_len = max(int(e["chunk_len"][e["has_images"] & e["expert_ok"]].max()) for e in usable)
+    parts = [q for e in usable if (q := _queries_of(e, e["sha256"][:16], chunk_len)) is not None]
+    data = concat(parts)
+    total = sum(len(e["step"]) for e in episodes)
+    stats = {
+        "files": len(episodes),
+        "queries": total, "queries_kept": len(data),
+        "queries_without_images": int(sum((~e["has_images"]).sum() for e in episodes)),
+        "queries_without_label": int(sum((~e["expert_ok"]).sum() for e in episodes)),
+        "episodes_without_outcome": sum(e["success"] is None for e in episodes),
+        "successes": sum(bool(e["success"]) for e in episodes),
+        "selectors": sorted({str(e["meta"].get("selector")) for e in episodes}),
+        "k": sorted({int(e["meta"].get("k", 0)) for e in episodes}),
+    }
+    h = hashlib.sha256()
+    for e in episodes:
+        h.update(f"{e['sha256']} {e['success']}\n".encode())
+    return data, stats, h.hexdigest()
