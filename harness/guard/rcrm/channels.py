@@ -18,8 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from harness.errors import UsageError
 from harness.guard.rcrm.features import HEURISTICS, ChunkFeatures, next_states
-from harness.guard.rcrm.mlp import ScoreModel
+from harness.guard.rcrm.mlp import LAYOUTS, RECREATE, ScoreModel, load_model
 
 CHANNELS = ("rule", "heuristic", "neural", "value")
 HEUR_CAP = 10.0
@@ -33,7 +34,26 @@ assert len(HEUR_FLOOR) == len(HEURISTICS)
 def neural_inputs(f: ChunkFeatures) -> np.ndarray:
     """The `features` input layout: action (7), proprio (8), heuristic features (14), rule features (5)."""
     k = len(f.actions)
-    return np.hstack([f.actions, np.repeat(f.proprio[None, :], k, axis=0), f.heur, f.rule])
+    x = np.hstack([f.actions, np.repeat(f.proprio[None, :], k, axis=0), f.heur, f.rule])
+    assert x.shape[1] == len(LAYOUTS["features"]), "mlp.LAYOUTS names every column neural_inputs builds"
+    return x
+
+
+def load_channel_model(spec: str, what: str) -> ScoreModel | None:
+    """`mlp.load_model`, then the model's declared input names checked against the layout the reward center feeds
+    it (a model trained on other columns, or on a layout of another version, is refused before anything runs)."""
+    model = load_model(spec, what)
+    names = getattr(model, "input_names", None)
+    if model is None or names is None:
+        return model  # a module:factory model that declares no names: its author chose the slot
+    layout = LAYOUTS[model.inputs]
+    if tuple(names) != layout:
+        diff = next((i for i, (a, b) in enumerate(zip(names, layout)) if a != b), min(len(names), len(layout)))
+        raise UsageError(f"--guard-opt {what}={spec}: the model takes {len(names)} inputs, the reward center feeds "
+                         f"{len(layout)} ({model.inputs!r} layout; they first differ at input {diff}: "
+                         f"{names[diff] if diff < len(names) else '-'} vs {layout[diff] if diff < len(layout) else '-'}"
+                         f"); {RECREATE}")
+    return model
 
 
 @dataclass

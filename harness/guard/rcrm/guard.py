@@ -25,10 +25,10 @@ from harness.backbone import EpisodeContext, Observation
 from harness.guard.base import Guard, Requery
 from harness.guard.rcrm.calibration import Fitted, collect, episodes_of, fit, read, risk_of_p
 from harness.guard.rcrm.centering import ContextCenter, context_key
-from harness.guard.rcrm.channels import RewardCenter
-from harness.guard.rcrm.audit import Candidate, Eval, brief, change_log, changed_rows, num, vec, vec_rows
+from harness.guard.rcrm.channels import RewardCenter, load_channel_model
+from harness.guard.rcrm.audit import Candidate, Eval, Evidence, brief, change_log, changed_rows, num, vec, vec_rows
 from harness.guard.rcrm.features import RULES, History, Workspace, compute, phase_of, same_gripper, switch_to
-from harness.guard.rcrm.mlp import load_model
+from harness.guard.rcrm.mlp import model_digests
 from harness.guard.rcrm.params import RcrmParams, switches
 from harness.guard.rcrm.repair import Budget, admissible, plan_fallback, project, vote
 from harness.guard.rcrm.search import Search, SearchBudget, run_search
@@ -52,9 +52,10 @@ class RcrmGuard(Guard):
 
     @classmethod
     def check_params(cls, params: RcrmParams, calibration: str | None) -> None:
-        """Checked in the parent before anything is written: models load and the calibration file is valid."""
-        load_model(params.neural, "neural")
-        load_model(params.value, "value")
+        """Checked in the parent before anything is written: models load (with the role and inputs their slot
+        expects) and the calibration file is valid."""
+        load_channel_model(params.neural, "neural")
+        load_channel_model(params.value, "value")
         if calibration:
             read(calibration)
 
@@ -98,6 +99,7 @@ class RcrmGuard(Guard):
                      "value": self.sw.score},
         )
         self.fitted = Fitted(dwell=params.gripper_dwell)
+        self.model_digests: dict[str, str | None] = {}
         self._reset_episode(None)
 
     # -- lifecycle -------------------------------------------------------------------------------------------------
@@ -122,6 +124,20 @@ class RcrmGuard(Guard):
                             f"{params.max_queries_episode}")
         return problems
 
+    @classmethod
+    def auditor(cls, params: RcrmParams, calibration: str | None) -> Any:
+        """`audit` on the log, and every repair's risk recomputed from the record's evidence
+        (`harness.guard.rcrm.rederive`)."""
+        from harness.guard.rcrm.rederive import Auditor
+
+        return Auditor(cls, params, calibration)
+
+    @classmethod
+    def input_files(cls, params: RcrmParams, calibration: str | None) -> dict[str, dict[str, Any]]:
+        from harness.guard.rcrm.rederive import input_files
+
+        return input_files(params, calibration)
+
     @property
     def risk_source(self) -> str:
         if self.center.neural is not None and self.sw.score:
@@ -135,8 +151,9 @@ class RcrmGuard(Guard):
         return self.params.gripper_min if g is None else g
 
     def load(self, calibration_path: str | None) -> None:
-        self.center.neural = load_model(self.params.neural, "neural")
-        self.center.value = load_model(self.params.value, "value")
+        self.center.neural = load_channel_model(self.params.neural, "neural")
+        self.center.value = load_channel_model(self.params.value, "value")
+        self.model_digests = model_digests({"neural": self.params.neural, "value": self.params.value})
         if calibration_path and self.sw.score and self.sw.repair:
             self.fitted = fit(read(calibration_path), self.params, self.center)
 
@@ -166,6 +183,8 @@ class RcrmGuard(Guard):
         self.trace: list[dict[str, Any]] = []
         self.trace_dropped = 0
         self.rec_chunks: list[dict[str, Any]] = []
+        # what `rcrm-harness audit` recomputes every repair's risk from (the variants that repair by risk)
+        self.evidence = Evidence() if self.sw.score and self.sw.repair else None
         self._raw: np.ndarray | None = None
         self._key: str | None = None
         self._pos = 0
@@ -178,6 +197,8 @@ class RcrmGuard(Guard):
         finally:
             self._spent(started)
         self._pos = 0
+        if self.evidence is not None:
+            self.evidence.query(int(obs.step), obs.proprio, chunk, out)
         return out
 
     def before_execute(self, action: np.ndarray, obs: Observation) -> np.ndarray:
@@ -197,6 +218,8 @@ class RcrmGuard(Guard):
             self.rec_chunks[-1]["executed"] += 1
         self.hist.push(action)
         self._pos += 1
+        if self.evidence is not None:
+            self.evidence.executed(action)
         self._spent(started)
 
     def report(self) -> dict[str, Any]:
@@ -224,6 +247,10 @@ class RcrmGuard(Guard):
         }
         if self.params.variant == "record":
             out["calibration"] = {"chunks": self.rec_chunks}
+        if self.model_digests:
+            out["models"] = self.model_digests
+        if self.evidence is not None:
+            out["evidence"] = self.evidence.as_dict()
         return out
 
     def describe(self) -> dict[str, Any]:

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.guard.rcrm.mlp import NumpyMLP, fit_mlp
+from harness.guard.rcrm.mlp import NumpyMLP, file_sha256, fit_mlp
 from harness.guard.rcrm.rest.labels import Labelled
 
 
@@ -82,14 +82,16 @@ def platt(z: np.ndarray, y: np.ndarray, iters: int = 200, weights: np.ndarray | 
 
 
 def logit_of(model: NumpyMLP, x: np.ndarray) -> np.ndarray:
-    linear = NumpyMLP(model.weights, output="linear", inputs=model.inputs)
+    linear = NumpyMLP(model.weights, output="linear", inputs=model.inputs, role=model.role,
+                      input_names=model.input_names)
     return linear(x)
 
 
 def calibrated(model: NumpyMLP, a: float, b: float) -> NumpyMLP:
     """The same MLP with sigmoid(a z + b) as its output: Platt folded into the last layer."""
     w, bias = model.weights[-1]
-    return NumpyMLP([*model.weights[:-1], (w * a, bias * a + b)], output="sigmoid", inputs=model.inputs)
+    return NumpyMLP([*model.weights[:-1], (w * a, bias * a + b)], output="sigmoid", inputs=model.inputs,
+                    role=model.role, input_names=model.input_names)
 
 
 def brier(p: np.ndarray, y: np.ndarray) -> float:
@@ -145,6 +147,10 @@ class FittedChannels:
         paths = {"neural": folder / "neural.npz", "value": folder / "value.npz", "card": folder / "model_card.json"}
         self.neural.save(paths["neural"])
         self.value.save(paths["value"])
+        # the card names the exact files it describes (a run's manifest carries the digests of the files it loaded)
+        self.card["files"] = {name: {"sha256": file_sha256(paths[name]), "role": model.role,
+                                     "inputs": model.inputs, "input_dim": len(model.input_names)}
+                              for name, model in (("neural", self.neural), ("value", self.value))}
         paths["card"].write_text(json.dumps(self.card, indent=1, sort_keys=True) + "\n")
         return paths
 
@@ -179,12 +185,14 @@ def fit_channels(rows: list[Labelled], rng: np.random.Generator, *, heldout: flo
     x_tr, s_tr, f_tr, l_tr = arrays(tr)
     x_ca, _, f_ca, _ = arrays(ca)
     x_te, s_te, f_te, l_te = arrays(te)
-    raw = fit_mlp(x_tr, f_tr, rng, hidden=hidden, output="sigmoid", inputs="features", epochs=epochs)
+    raw = fit_mlp(x_tr, f_tr, rng, hidden=hidden, output="sigmoid", inputs="features", epochs=epochs,
+                  role="failure-predictor")
     cal_ids = [r.transition.episode for r in ca]
     per_episode = Counter(cal_ids)
     a, b = platt(logit_of(raw, x_ca), f_ca, weights=np.array([1.0 / per_episode[e] for e in cal_ids]))
     neural = calibrated(raw, a, b)
-    value = fit_mlp(s_tr, l_tr, rng, hidden=hidden, output="linear", inputs="next_state", epochs=epochs, lr=0.1)
+    value = fit_mlp(s_tr, l_tr, rng, hidden=hidden, output="linear", inputs="next_state", epochs=epochs, lr=0.1,
+                    role="value")
     rho = neural(x_te)
     base = float(f_tr.mean())
     metrics = {
@@ -203,8 +211,9 @@ def fit_channels(rows: list[Labelled], rng: np.random.Generator, *, heldout: flo
         "data_digest": data_digest(rows),
         "rounds": sorted({r.transition.round for r in rows}),
         "metrics": metrics,
-        "neural": {"inputs": "features", "output": "calibrated P(episode fails | chunk, context)"},
-        "value": {"inputs": "next_state", "output": "centered process return"},
+        "neural": {"role": "failure-predictor", "inputs": "features",
+                   "output": "calibrated P(episode fails | chunk, context)"},
+        "value": {"role": "value", "inputs": "next_state", "output": "centered process return"},
         **(card or {}),
     }
     return FittedChannels(neural, value, doc)
