@@ -192,13 +192,13 @@ def learned_clean(published: Path) -> str:
 
 
 def published_index(published: Path) -> str:
-    """Every published run: what it ran and whether its records are committed."""
-    headers = ["run", "suite", "backbone", "stress", "guard", "episodes", "records"]
+    """Every published run (a folder of results/published/): what it ran and whether its records are committed."""
+    headers = ["results/published/", "suite", "backbone", "stress", "guard", "episodes", "records"]
     rows = []
     for name, run in published_runs(published):
         conditions = run.summary.get("conditions", {})
         episodes = sum(arm["episodes"] for e in conditions.values() for arm in e["arms"].values())
-        rows.append([f"[{name}](results/published/{name})", suite_of(run), backbone_label(run),
+        rows.append([f"`{name}`", suite_of(run), backbone_label(run),
                      ", ".join(conditions) or "-", str(run.protocol.get("guard") or "off"), str(episodes),
                      "records.jsonl.gz" if (run.directory / "records.jsonl.gz").exists() else "summary only"])
     if not rows:
