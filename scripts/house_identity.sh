@@ -4,13 +4,16 @@
 # (both arms, RCRM-Guard), a calibration run and one `rest` round, compared with scripts/same_results.py (timings and
 # provenance left out).
 #   scripts/house_identity.sh OLD_REV NEW_REV [WORK_DIR]
-# TASKS and INIT choose the episodes (default 0-9 and 0-1: 20 pairs); WORKERS the worker processes (default 1);
-# ONLY=OLD_REV produces one commit's results without comparing (to run the two sides at different times).
+# TASKS, INIT and FRESH choose the episodes (default tasks 0-1, official init states 0-9 for the paired run and 10
+# fresh placements a task for calibration and rest: 20 pairs each, two envs to build); MAX_STEPS caps every episode
+# (default: the suite's budget); WORKERS the worker processes (default 1); ONLY=OLD_REV produces one commit's
+# results without comparing (to run the two sides at different times).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OLD=$1; NEW=$2; WORK="${3:-/tmp/house-identity}"
 PY="${PY:-$(pwd)/.venv/bin/python}"
-TASKS="${TASKS:-0-9}"; INIT="${INIT:-0-1}"; FRESH="${FRESH:-fresh:2}"; WORKERS="${WORKERS:-1}"
+TASKS="${TASKS:-0-1}"; INIT="${INIT:-0-9}"; FRESH="${FRESH:-fresh:10}"; WORKERS="${WORKERS:-1}"
+common=(--workers "$WORKERS" --no-progress ${MAX_STEPS:+--max-steps "$MAX_STEPS"})
 export RCRM_HARNESS_PLUGINS=libero_suites,builtin_backbones,builtin_stressors,builtin_guards HF_HUB_OFFLINE=1
 cli=(-c 'import sys; from harness.cli import main; sys.exit(main())')
 produce() {
@@ -21,12 +24,12 @@ produce() {
   # From $out, not $src: the export's own folders must not shadow what its install put under one namespace.
   (cd "$out" && export PYTHONPATH="$site" && \
    { [ -f paired/summary.json ] || "$PY" "${cli[@]}" run --suite spatial --tasks "$TASKS" --init "$INIT" \
-       --stress action-noise --severity 3 --guard on --workers "$WORKERS" --no-progress --out paired \
+       --stress action-noise --severity 3 --guard on "${common[@]}" --out paired \
        > paired.log 2>&1; } && \
    { [ -f calibration.json ] || "$PY" "${cli[@]}" calibrate --suite spatial --tasks "$TASKS" --init "$FRESH" \
-       --workers "$WORKERS" --no-progress --out calibration.json > calibration.log 2>&1; } && \
+       "${common[@]}" --out calibration.json > calibration.log 2>&1; } && \
    { [ -f rest/rest.json ] || "$PY" "${cli[@]}" rest --suite spatial --tasks "$TASKS" --init "$FRESH" \
-       --stress action-noise --severity 3 --rounds 1 --workers "$WORKERS" --no-progress --out rest \
+       --stress action-noise --severity 3 --rounds 1 "${common[@]}" --out rest \
        > rest.log 2>&1; })
 }
 if [ -n "${ONLY:-}" ]; then produce "$ONLY"; exit 0; fi
