@@ -69,6 +69,10 @@ class Eval:
 
 @dataclass
 class Candidate:
+    """A proposed repair: its kind (`project`, `sample`, `vote`, `plan`, or the search strategy that found it: what
+    the guard's report counts interventions by), its name in the decision record (`vote4+project`), its score."""
+
+    kind: str
     name: str
     ev: Eval
     queries: int

@@ -373,12 +373,12 @@ class RcrmGuard(Guard):
         # real plan, so it must not outbid a vote).
         if sw.project and ev.rule_hits.any():
             pj = project(ev.feats, self.hist, self.workspace, self.gripper_min, self.fitted.dwell, obs.proprio[:3])
-            cands.append(self._candidate("project", pj, obs.proprio, key, 0))
+            cands.append(self._candidate("project", "project", pj, obs.proprio, key, 0))
         if queries:  # the re-draws that disagreed with the chunk: candidates, and the vote's first round
             if p.repair == "vote" and sw.vote:
                 self._vote_round(samples, queries, cands, obs.proprio, key, queries)
             else:
-                cands += [self._candidate(f"sample{j}", samples[j], obs.proprio, key, queries)
+                cands += [self._candidate("sample", f"sample{j}", samples[j], obs.proprio, key, queries)
                           for j in range(1, len(samples))]
         best = min(cands, key=Candidate.order) if cands else None
         if p.repair != "vote" and self._want_more(ev, best):
@@ -403,7 +403,7 @@ class RcrmGuard(Guard):
             base = best.ev if best is not None else ev
             planned = self._plan(base, obs.proprio, key)
             if planned is not None:
-                cands.append(self._candidate(f"plan({best.name})" if best is not None else "plan", planned,
+                cands.append(self._candidate("plan", f"plan({best.name})" if best is not None else "plan", planned,
                                              obs.proprio, key, queries))
         eligible, confirmed = self._confirmed_switch(cands, switch)
         chosen = self._choose(ev, eligible)
@@ -415,8 +415,7 @@ class RcrmGuard(Guard):
             out = chunk
         if accepted:
             assert chosen is not None
-            self._intervened(step, chosen.name.split("#")[0].split("+")[0].split("(")[0].rstrip("0123456789"),
-                             len(changed))
+            self._intervened(step, chosen.kind, len(changed))
             self.repairs.append([step, num(ev.risk, 6), num(chosen.ev.risk, 6), queries])
             why = (f"risk {ev.risk:.3f} -> {chosen.ev.risk:.3f} with {chosen.name} "
                    f"(reduction >= {p.risk_threshold}, {queries} extra queries)" + confirmed)
@@ -493,13 +492,13 @@ class RcrmGuard(Guard):
                     queries: int) -> None:
         """Candidates from the last `n` samples, their vote with the received chunk, and the vote projected."""
         for j in range(len(samples) - n, len(samples)):
-            cands.append(self._candidate(f"sample{j}", samples[j], proprio, key, queries))
-        voted = self._candidate(f"vote{len(samples)}", vote(samples), proprio, key, queries)
+            cands.append(self._candidate("sample", f"sample{j}", samples[j], proprio, key, queries))
+        voted = self._candidate("vote", f"vote{len(samples)}", vote(samples), proprio, key, queries)
         cands.append(voted)
         vev = voted.ev
         if self.sw.project and vev.rule_hits.any():
             pj = project(vev.feats, self.hist, self.workspace, self.gripper_min, self.fitted.dwell, proprio[:3])
-            cands.append(self._candidate(f"vote{len(samples)}+project", pj, proprio, key, queries))
+            cands.append(self._candidate("vote", f"vote{len(samples)}+project", pj, proprio, key, queries))
 
     def _search(self, chunk: np.ndarray, proprio: np.ndarray, key: str, step: int,
                 requery: Requery) -> tuple[int, list[Candidate], dict[str, Any]]:
@@ -518,15 +517,16 @@ class RcrmGuard(Guard):
         if budget.spent_calls:
             self.budget.spend(step, budget.spent_calls)
         ranked = sorted(search.proposals, key=lambda pr: pr.score)[:3]
-        found = [Candidate(pr.name, pr.payload, budget.spent_calls) for pr in ranked]  # type: ignore[arg-type]
+        found = [Candidate(p.repair, pr.name, pr.payload, budget.spent_calls) for pr in ranked]  # type: ignore[arg-type]
         log = {"strategy": p.repair, "backbone_calls": budget.spent_calls, "evaluations": budget.spent_evals,
                "budget": {"calls": budget.calls, "evals": budget.evals}}
         return budget.spent_calls, found, log
 
-    def _candidate(self, name: str, chunk: np.ndarray, proprio: np.ndarray, key: str, queries: int) -> Candidate:
+    def _candidate(self, kind: str, name: str, chunk: np.ndarray, proprio: np.ndarray, key: str,
+                   queries: int) -> Candidate:
         """A repair's proposal, made admissible (finite, inside the bounds, a valid gripper command), then scored."""
         safe = admissible(chunk, self.hist.grip, self.gripper_min)
-        return Candidate(name, self._evaluate(safe, proprio, key), queries)
+        return Candidate(kind, name, self._evaluate(safe, proprio, key), queries)
 
     def _plan(self, base: Eval, proprio: np.ndarray, key: str) -> np.ndarray | None:
         """Fall back to the consistent part of a chunk: its suspicious actions replaced by the median of the rest."""

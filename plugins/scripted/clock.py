@@ -1,8 +1,9 @@
-"""How long a skill has been in its current phase, in the unit its phase timers were tuned in."""
+"""Where a skill is: its phase, how long it has been in it (in the unit its phase timers were tuned in), and every
+phase it entered. The four skills (pick-and-place, drawer, door, knob) hold this state through `PhaseState`."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 
 @dataclass
@@ -19,3 +20,18 @@ class PhaseClock:
 
     def reset(self) -> None:
         self.time = 0.0
+
+
+@dataclass(kw_only=True)
+class PhaseState:
+    """The state every skill keeps: the current phase, the time in it, and the phases entered in order (what its
+    status reports). A skill subclasses it and adds its own fields."""
+
+    phase: str = "approach"
+    clock: PhaseClock = field(default_factory=PhaseClock)  # time in the current phase
+    history: list[str] = field(default_factory=list)
+
+    def _set(self, phase: str) -> None:
+        self.history.append(phase)
+        self.phase = phase
+        self.clock.reset()

@@ -12,13 +12,13 @@ approach -> descend -> push -> retreat
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from harness.plugins.scripted import articulation as art
 from harness.plugins.scripted.control import GRIPPER_CLOSE, GRIPPER_OPEN, Target, yaw_for_finger_axis, yaw_of
-from harness.plugins.scripted.clock import PhaseClock
+from harness.plugins.scripted.clock import PhaseState
 from harness.plugins.scripted.goals import Subgoal
 from harness.plugins.scripted.reach import approach, descend
 from harness.plugins.scripted.scene import Scene
@@ -56,11 +56,8 @@ def slab(scene: Scene, j: art.Joint) -> Slab:
 
 
 @dataclass
-class Door:
+class Door(PhaseState):
     goal: Subgoal
-    phase: str = "approach"
-    clock: PhaseClock = field(default_factory=PhaseClock)  # time in the current phase
-    history: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if self.goal.predicate != "close":
@@ -68,11 +65,6 @@ class Door:
                 f"scripted: predicate {self.goal.predicate!r} not supported on a hinged door ({self.goal.obj}); "
                 "only 'close' is"
             )
-
-    def _set(self, phase: str) -> None:
-        self.history.append(phase)
-        self.phase = phase
-        self.clock.reset()
 
     def target(self, scene: Scene) -> tuple[Target, Status]:
         j = art.joint(scene, self.goal.obj)

@@ -12,13 +12,13 @@ close: approach -> descend -> push -> retreat
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from harness.plugins.scripted import articulation as art
 from harness.plugins.scripted.control import GRIPPER_CLOSE, GRIPPER_OPEN, Target, sideways_orientation, yaw_of
-from harness.plugins.scripted.clock import PhaseClock
+from harness.plugins.scripted.clock import PhaseState
 from harness.plugins.scripted.goals import Subgoal
 from harness.plugins.scripted.reach import approach, descend
 from harness.plugins.scripted.scene import Scene
@@ -59,16 +59,8 @@ def handle(scene: Scene, j: art.Joint) -> Handle:
 
 
 @dataclass
-class Drawer:
+class Drawer(PhaseState):
     goal: Subgoal
-    phase: str = "approach"
-    clock: PhaseClock = field(default_factory=PhaseClock)  # time in the current phase
-    history: list[str] = field(default_factory=list)
-
-    def _set(self, phase: str) -> None:
-        self.history.append(phase)
-        self.phase = phase
-        self.clock.reset()
 
     def _pose(self, scene: Scene, h: Handle) -> tuple[np.ndarray, np.ndarray, float, np.ndarray | None]:
         """Where the grip site goes before moving the drawer, where it comes from, and the hand's orientation.

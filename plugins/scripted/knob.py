@@ -10,13 +10,13 @@ approach -> descend -> close -> twist -> release -> retreat
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from harness.plugins.scripted import articulation as art
 from harness.plugins.scripted.control import GRIPPER_CLOSE, GRIPPER_OPEN, Target, yaw_for_finger_axis, yaw_of
-from harness.plugins.scripted.clock import PhaseClock
+from harness.plugins.scripted.clock import PhaseState
 from harness.plugins.scripted.goals import Subgoal
 from harness.plugins.scripted.grasp import ANGLES, horizontal_widths
 from harness.plugins.scripted.reach import approach, descend
@@ -30,17 +30,9 @@ TWIST_CHUNKS = 6  # a twist that has not got there by then has slipped
 
 
 @dataclass
-class Knob:
+class Knob(PhaseState):
     goal: Subgoal
-    phase: str = "approach"
-    clock: PhaseClock = field(default_factory=PhaseClock)  # time in the current phase
     yaw: float = 0.0
-    history: list[str] = field(default_factory=list)
-
-    def _set(self, phase: str) -> None:
-        self.history.append(phase)
-        self.phase = phase
-        self.clock.reset()
 
     def _grip(self, scene: Scene, j: art.Joint) -> tuple[np.ndarray, float]:
         """Grip-site position on the knob's axis and the yaw that puts the fingers across its ridge."""

@@ -15,9 +15,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from harness.plugins.scripted.control import GRIPPER_CLOSE, GRIPPER_OPEN, Target, wrap, yaw_of
-from harness.plugins.scripted.clock import PhaseClock
+from harness.plugins.scripted.clock import PhaseState
 from harness.plugins.scripted.goals import Subgoal
 from harness.plugins.scripted.grasp import Grasp, extraction_shift, plan_grasp, transit_height
+from harness.plugins.scripted.reach import approach
 from harness.plugins.scripted.scene import Scene
 from harness.plugins.scripted.spot import free_spot
 from harness.plugins.scripted.status import Status
@@ -32,11 +33,9 @@ HELD_ACCEL = 0.003  # m/step^2 while carrying: a jerk can shake a rim-pinched bo
 
 
 @dataclass
-class PickPlace:
+class PickPlace(PhaseState):
     goal: Subgoal
     sharing: tuple[str, ...] = ()  # other objects the goal puts on the same region
-    phase: str = "approach"
-    clock: PhaseClock = field(default_factory=PhaseClock)  # time in the current phase
     attempts: int = 0
     stalls: int = 0
     extract: np.ndarray | None = None
@@ -44,14 +43,11 @@ class PickPlace:
     grasp: Grasp | None = None
     hold_offset: np.ndarray | None = None
     spot: np.ndarray | None = None  # where in a shared region the object goes, chosen once
-    history: list[str] = field(default_factory=list)
 
     # -- helpers ---------------------------------------------------------------------------------------------------
     def _set(self, phase: str) -> None:
-        if phase != self.phase:
-            self.history.append(phase)
-            self.phase = phase
-            self.clock.reset()
+        if phase != self.phase:  # re-entering the phase it is in keeps its time and bias
+            super()._set(phase)
             self.bias = np.zeros(2)
 
     def _integrate(self, goal_xy: np.ndarray, eef: np.ndarray) -> np.ndarray:
@@ -120,20 +116,12 @@ class PickPlace:
                 return Target(eef, yaw_now, GRIPPER_OPEN), Status("gave-up")
             self.grasp = g = plan_grasp(scene, obj, self.grasp, place_xy=self._destination(scene)[0])
             pre = g.pos + np.array([0.0, 0.0, PREGRASP])
-            over = transit_height(scene, eef, pre, exclude=(obj,), radius=0.05)
-            z_transit = max(pre[2], over + CLEAR + 0.05)
-            xy_err = float(np.linalg.norm(pre[:2] - eef[:2]))
-            yaw_err = abs(wrap(g.yaw - yaw_now))
-            if xy_err < 0.012 and abs(pre[2] - eef[2]) < 0.02 and yaw_err < 0.06:
+            t = approach(scene, pre, g.yaw, exclude=(obj,), clear=(CLEAR, 0.05))
+            if t is None:
                 self._set("descend")
             else:
-                if xy_err > 0.03 and eef[2] < z_transit - 0.02:
-                    goal = np.array([eef[0], eef[1], z_transit])  # climb before crossing obstacles
-                elif xy_err > 0.03:
-                    goal = np.array([pre[0], pre[1], z_transit])
-                else:
-                    goal = pre
-                return Target(goal, g.yaw, GRIPPER_OPEN), Status("approach", f"xy_err={xy_err:.3f} yaw_err={yaw_err:.2f}")
+                xy_err = float(np.linalg.norm(pre[:2] - eef[:2]))
+                return t, Status("approach", f"xy_err={xy_err:.3f} yaw_err={abs(wrap(g.yaw - yaw_now)):.2f}")
 
         if self.phase == "descend":
             g = self.grasp

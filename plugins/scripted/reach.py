@@ -23,10 +23,14 @@ def turned(scene: Scene, yaw: float, rot: np.ndarray | None, tol: float = 0.06) 
 
 
 def approach(scene: Scene, pre: np.ndarray, yaw: float, exclude: tuple[str, ...] = (), gripper: float = GRIPPER_OPEN,
-             tol: float = 0.012, rot: np.ndarray | None = None) -> Target | None:
+             tol: float = 0.012, rot: np.ndarray | None = None, clear: tuple[float, ...] = (CLEAR,)) -> Target | None:
+    """`clear`: the margins kept over whatever lies under the path while crossing, added in turn (pick-and-place
+    keeps its carrying clearance and 5 cm more, so its sums stay what they always were)."""
     eef = scene.eef_pos()
     over = transit_height(scene, eef, pre, exclude=exclude, radius=0.05)
-    z_transit = max(pre[2], over + CLEAR)
+    for margin in clear:
+        over = over + margin
+    z_transit = max(pre[2], over)
     xy_err = float(np.linalg.norm(pre[:2] - eef[:2]))
     if xy_err < tol and abs(pre[2] - eef[2]) < 0.02 and turned(scene, yaw, rot):
         return None
