@@ -31,6 +31,7 @@ from harness.pipeline.plan import finalize_records, final_records, pending, plan
 from harness.results.summary import summarize
 
 RESULTS_ROOT = Path("results")
+INTERRUPTED = object()
 
 
 def default_run_id(config: RunConfig) -> str:
@@ -153,6 +154,20 @@ def config_from_manifest(manifest: dict[str, Any]) -> RunConfig:
     return RunConfig(**cfg, conditions=conditions)
 
 
+@dataclasses.dataclass
+class OpenRun:
+    """A run whose directory, manifest and workers are in place: what is left is its pending episodes."""
+
+    config: RunConfig  # with the shared model's addresses, when the run serves one
+    run_id: str
+    run_dir: Path
+    manifest: dict[str, Any]
+    reach: dict[str, dict[str, Any]]
+    todo: list
+    executor: Any
+    shared: SharedModel | None
+
+
 def execute(
     argv: list[str],
     config: RunConfig,
@@ -161,27 +176,45 @@ def execute(
     resume: bool,
     progress: bool = True,
 ) -> int:
+    """Run `config` into `out` (default `results/<run-id>`): open the run, run its pending episodes as records,
+    write the summary. Returns the exit code (0, 1 when the run could not continue, 130 when interrupted)."""
     resolved = resolve(config, registry)
     check_backbone(resolved)
     suite = resolved.suite_entry.cls()
     run_dir = out if out is not None else RESULTS_ROOT / default_run_id(config)
-    run_id = run_dir.name
     ensure_gl()  # before any worker starts: they inherit the backend
+    run = open_run(argv, resolved, registry, run_dir, resume)
+    announce(run, resolved, suite)
+    outcome = run_episodes(run, progress)
+    if outcome == INTERRUPTED:
+        return 130
+    summary = close_run(run)
+    if outcome:
+        print(f"error: the run could not continue: {outcome.splitlines()[0]}", file=sys.stderr)
+        return 1
+    print_summary(summary, run.run_dir)
+    return 0
+
+
+def open_run(argv: list[str], resolved: Resolved, registry: Registry, run_dir: Path, resume: bool) -> OpenRun:
+    """The run directory checked, the manifest written, the workers started. A new run's workers start first (its
+    directory's checks need no manifest and its config is final), so they load and build their first envs while
+    the manifest is made; a resumed run's need the records already there, a shared model's its servers' addresses."""
+    config = resolved.config
+    run_id = run_dir.name
+    early = not resume and not uses_shared_model(config)
     executor = None
-    if not resume and not uses_shared_model(config):
-        # A new run: its directory's checks need no manifest and its config is final, so the workers start now and
-        # load and build their first envs while the manifest is made and written.
+    if early:
         existing = prepare_run_dir(run_dir, resume, None)
         # What the backbone must fix for this suite (OFT: its statistics key) is refused here, in one line, before
         # any worker loads a model and prints its own loading lines over it.
         resolved.backbone_entry.cls.suite_facts(resolved.backbone_params, resolved.suite_entry.cls.name)
-        executor = make_executor(config, run_id, str(run_dir))
-        executor.start(plan(config))
+        executor = start_workers(config, run_id, run_dir, plan(config))
     try:
         manifest = build_manifest(argv, run_id, config, resolved, registry)
         reach = condition_reach(resolved)
         manifest["reach"] = reach
-        if executor is None:
+        if not early:
             existing = prepare_run_dir(run_dir, resume, manifest)
         shared = None
         if uses_shared_model(config) and pending(config, existing):
@@ -202,57 +235,74 @@ def execute(
     if resume and existing and todo:
         note_resumption(run_dir / "manifest.json", manifest, len(todo))
     if executor is None:
-        executor = make_executor(config, run_id, str(run_dir))
-        executor.start(todo)  # workers load and build their first envs while the rest of start-up runs
+        executor = start_workers(config, run_id, run_dir, todo)
+    return OpenRun(config, run_id, run_dir, manifest, reach, todo, executor, shared)
+
+
+def start_workers(config: RunConfig, run_id: str, run_dir: Path, episodes: list) -> Any:
+    """The run's executor, its workers loading and building their first envs while the rest of start-up runs."""
+    executor = make_executor(config, run_id, str(run_dir))
+    executor.start(episodes)
+    return executor
+
+
+def announce(run: OpenRun, resolved: Resolved, suite: Any) -> None:
+    """What the run is about to do, and every warning, before episode one."""
+    config = run.config
     total = len(plan(config))
-    records_path = run_dir / "records.jsonl"
     print(
         f"rcrm-harness: {suite.name} | backbone {config.backbone} | arms {', '.join(config.arms)} | "
-        f"{len(config.conditions)} stress condition(s) | {total} episodes ({total - len(todo)} already done) "
-        f"-> {run_dir}",
+        f"{len(config.conditions)} stress condition(s) | {total} episodes ({total - len(run.todo)} already done) "
+        f"-> {run.run_dir}",
         file=sys.stderr,
     )
-    for line in warning_lines(reach):
+    for line in warning_lines(run.reach):
         print(line, file=sys.stderr)
     note = resolved.guard_entry.cls.calibration_note(config.calibration) if resolved.guard_entry else None
     if note:
         print(f"rcrm-harness: {note}", file=sys.stderr)
     warn_calibration_overlap(resolved, suite.name)
+
+
+def run_episodes(run: OpenRun, progress: bool) -> object | str | None:
+    """The pending episodes, each record written (fsynced) as it comes. Returns None when all ran, the reason when
+    the run could not continue, or `INTERRUPTED` (Ctrl-C: the records so far stay, nothing is summarised)."""
     from harness.results.records import RecordWriter
 
-    bar = Progress(total=len(todo), enabled=progress, arms=config.arms)
-    aborted: str | None = None
-    with RecordWriter(records_path) as writer, _stopping(shared):
+    records_path = run.run_dir / "records.jsonl"
+    bar = Progress(total=len(run.todo), enabled=progress, arms=run.config.arms)
+    with RecordWriter(records_path) as writer, _stopping(run.shared):
 
         def on_record(record: EpisodeRecord) -> None:
             writer.write(record)
             bar.update(record)
 
         try:
-            executor.run(todo, on_record)
+            run.executor.run(run.todo, on_record)
         except RunAborted as exc:
-            aborted = str(exc)
+            return str(exc)
         except KeyboardInterrupt:
             bar.close()
-            print(f"\ninterrupted: {records_path} keeps every finished episode; resume with --resume {run_dir}",
+            print(f"\ninterrupted: {records_path} keeps every finished episode; resume with --resume {run.run_dir}",
                   file=sys.stderr)
-            return 130
+            return INTERRUPTED
         finally:
             bar.close()
-    records = finalize_records(config, records_path)
-    summary = summarize(final_records(records), stress_conditions=config.conditions)
-    summary["run_id"] = run_id
-    summary["env_constructions"] = getattr(executor, "env_constructions", None)
-    write_json_atomic(run_dir / "summary.json", summary)
-    if executor.backbone_description:
-        manifest_now = json.loads((run_dir / "manifest.json").read_text())
-        manifest_now["backbone"]["loaded"] = executor.backbone_description
-        write_json_atomic(run_dir / "manifest.json", manifest_now)
-    if aborted:
-        print(f"error: the run could not continue: {aborted.splitlines()[0]}", file=sys.stderr)
-        return 1
-    print_summary(summary, run_dir)
-    return 0
+    return None
+
+
+def close_run(run: OpenRun) -> dict[str, Any]:
+    """The records rewritten in plan order, the summary written, the loaded backbone added to the manifest."""
+    records = finalize_records(run.config, run.run_dir / "records.jsonl")
+    summary = summarize(final_records(records), stress_conditions=run.config.conditions)
+    summary["run_id"] = run.run_id
+    summary["env_constructions"] = getattr(run.executor, "env_constructions", None)
+    write_json_atomic(run.run_dir / "summary.json", summary)
+    if run.executor.backbone_description:
+        manifest_now = json.loads((run.run_dir / "manifest.json").read_text())
+        manifest_now["backbone"]["loaded"] = run.executor.backbone_description
+        write_json_atomic(run.run_dir / "manifest.json", manifest_now)
+    return summary
 
 
 @contextlib.contextmanager

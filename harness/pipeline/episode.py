@@ -128,8 +128,7 @@ def run_episode(
     out_of_bounds = 0
     success = False
     error: dict[str, str] | None = None
-    phase = "reset"
-    sim_handle = None
+    at = Phase()
 
     def frames_for(query_next: bool) -> tuple[str, ...]:
         if every_step:
@@ -141,27 +140,13 @@ def run_episode(
 
     try:
         env.prepare(cameras=frames_for(True), every_step=every_step)
-        env.reset(init_state, context.init_index)
-        if sim_stressors:
-            phase = "sim-stress"
-            sim_handle = env.sim_handle()
-            for s in sim_stressors:
-                s.begin_episode(context)
-                s.apply(sim_handle, s.rng("sim"))
-            if any(s.changed for s in sim_stressors):
-                # Only then: a refresh is not free of side effects (robosuite advances its sensors' clocks).
-                env.refresh(())
-        phase = "policy-reset"
-        policy.reset(instruction, context)
-        phase = "wait"
-        for i in range(wait_steps):
-            env.step(DUMMY_ACTION, frames=frames_for(i == wait_steps - 1))
+        begin(env, policy, context, init_state, instruction, sim_stressors, wait_steps, frames_for, at)
         queue: deque[np.ndarray] = deque()
         intended: deque[np.ndarray | None] = deque()  # in step with `queue`: the backbone's own action for each step
         while steps < max(context.max_steps, 0):
             seen: Observation | None = None
             if not queue:
-                phase = "query"
+                at.phase = "query"
                 obs = seen = env.observation(steps, cameras, privileged)
                 backbone_layer.loop_chunk = None
                 chunk = policy.act(obs, Query(step=steps, number=0))
@@ -174,7 +159,7 @@ def run_episode(
                 obs = step_obs(steps)
             if on_step is not None and seen is None:
                 seen = env.observation(steps, cameras, privileged)
-            phase = "step"
+            at.phase = "step"
             action = queue.popleft()
             if watched:
                 action = policy.before_execute(action, obs)
@@ -195,22 +180,64 @@ def run_episode(
                 break
     except Exception as exc:  # noqa: BLE001 - a failure is data: it becomes the record's error
         success = False
-        error = {
-            "type": type(exc).__name__,
-            "message": str(exc)[:2000],
-            "phase": phase,
-            "where": _where(exc),
-        }
-    if sim_handle is not None:
-        # The env serves the next episode too: model edits must not outlive this one (whatever reset does).
-        for s in reversed(sim_stressors):
-            try:
-                s.restore(sim_handle)
-            except Exception as exc:  # noqa: BLE001
-                if error is None:
-                    success = False
-                    error = {"type": type(exc).__name__, "message": str(exc)[:2000], "phase": "sim-restore",
-                             "where": _where(exc)}
+        error = failure(exc, at.phase)
+    if at.sim_handle is not None:
+        restore_error = restore_sim(sim_stressors, at.sim_handle)
+        if error is None and restore_error is not None:
+            success, error = False, restore_error
+    return outcome(layers, backbone_layer, sim_stressors, success=success, steps=steps, queries=queries,
+                   error=error, executed=executed, started=started, out_of_bounds=out_of_bounds)
+
+
+@dataclass
+class Phase:
+    """Where an episode is (what its error record names), and the simulator handle sim stressors edited."""
+
+    phase: str = "reset"
+    sim_handle: Any = None
+
+
+def begin(env: TaskEnv, policy: Layer, context: EpisodeContext, init_state: np.ndarray, instruction: str,
+          sim_stressors: Sequence[SimStressor], wait_steps: int, frames_for: Callable[[bool], tuple[str, ...]],
+          at: Phase) -> None:
+    """Steps 1-3 of the loop: reset to the init state, the sim stressors, the policy's reset, the wait steps."""
+    env.reset(init_state, context.init_index)
+    if sim_stressors:
+        at.phase = "sim-stress"
+        at.sim_handle = env.sim_handle()
+        for s in sim_stressors:
+            s.begin_episode(context)
+            s.apply(at.sim_handle, s.rng("sim"))
+        if any(s.changed for s in sim_stressors):
+            # Only then: a refresh is not free of side effects (robosuite advances its sensors' clocks).
+            env.refresh(())
+    at.phase = "policy-reset"
+    policy.reset(instruction, context)
+    at.phase = "wait"
+    for i in range(wait_steps):
+        env.step(DUMMY_ACTION, frames=frames_for(i == wait_steps - 1))
+
+
+def failure(exc: BaseException, phase: str) -> dict[str, str]:
+    return {"type": type(exc).__name__, "message": str(exc)[:2000], "phase": phase, "where": _where(exc)}
+
+
+def restore_sim(sim_stressors: Sequence[SimStressor], sim_handle: Any) -> dict[str, str] | None:
+    """Undo the sim stressors' edits (the env serves the next episode too: they must not outlive this one,
+    whatever reset does); the first failure's error, if any."""
+    first = None
+    for s in reversed(sim_stressors):
+        try:
+            s.restore(sim_handle)
+        except Exception as exc:  # noqa: BLE001
+            first = first or failure(exc, "sim-restore")
+    return first
+
+
+def outcome(layers: list[Layer], backbone_layer: BackboneLayer, sim_stressors: Sequence[SimStressor], *,
+            success: bool, steps: int, queries: int, error: dict[str, str] | None, executed: list[np.ndarray],
+            started: float, out_of_bounds: int) -> EpisodeOutcome:
+    """The outcome of a finished episode, every layer's report in it."""
     reports = EpisodeReports()
     for layer in layers:
         layer.add_report(reports)
@@ -240,7 +267,7 @@ def _where(exc: BaseException) -> str:
     frames = traceback.extract_tb(exc.__traceback__)
     for frame in reversed(frames):
         path = frame.filename.replace("\\", "/")
-        if "/harness/episode.py" in path or "/harness/policy.py" in path:
+        if "/harness/pipeline/episode.py" in path or "/harness/interfaces/policy.py" in path:
             continue
         return f"{path.rsplit('/', 2)[-2]}/{path.rsplit('/', 1)[-1]}:{frame.lineno} in {frame.name}"
     if frames:
