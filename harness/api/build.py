@@ -24,6 +24,11 @@ from harness.pipeline.config import RunConfig, guard_name, parse_index_list, str
 from harness.pipeline.shared_model import plan_workers
 
 
+# The values that reach RunConfig as they are: how episodes run and what they keep.
+AS_GIVEN = ("seed", "max_steps", "episode_timeout", "retries", "action_bounds", "render", "save_trajectories",
+            "video", "demo_frames", "executor", "address", "model_copies", "only_arm")
+
+
 @dataclass(frozen=True)
 class RunValues:
     """A run as its options name it (`--backbone-opt` is `backbone_opts`, `--plugin` is `plugins`). Index lists and
@@ -87,23 +92,11 @@ def build_run(values: RunValues, registry: Registry | None = None) -> tuple[RunC
         guard_opts=guard_opts,
         calibration=calibration_for(values.calibration, values.backbone, backbone_opts, suite_entry.name, guard,
                                     dict(guard_opts), registry),
-        seed=values.seed,
         workers=0 if values.workers is None else values.workers,  # settled by plan_workers below
-        episode_timeout=values.episode_timeout,
-        retries=values.retries,
-        action_bounds=values.action_bounds,
-        render=values.render,
-        save_trajectories=values.save_trajectories,
-        video=values.video,
-        demo_frames=values.demo_frames,
         plugins=tuple(values.plugins),
-        executor=values.executor,
-        address=values.address,
-        max_steps=values.max_steps,
         init_source=init_source,
         init_seed=init_seed,
-        model_copies=values.model_copies,
-        only_arm=values.only_arm,
+        **{name: getattr(values, name) for name in AS_GIVEN},
     )
     return plan_workers(config, registry, values.workers), registry
 
