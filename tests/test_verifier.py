@@ -211,3 +211,22 @@ def test_a_real_guarded_run_dumps_queries_the_verifier_trains_on_and_then_select
     proc = run_cli(*common[:-2], "--init", "fresh:1@1", "--guard-opt", "selector=verifier",
                    "--guard-opt", f"path={model.with_suffix('.card.json')}", "--out", str(tmp_path / "bad.run"))
     assert proc.returncode == 2 and "not a model file" in proc.stderr and not (tmp_path / "bad.run").exists()
+
+
+def test_training_and_the_rest_loop_refuse_bad_input_in_one_line(tmp_path):
+    import subprocess
+
+    from tests.conftest import REPO
+
+    proc = run_cli("verifier", "train", "--data", str(tmp_path / "nothing"), "--out", str(tmp_path / "v.pt"))
+    assert proc.returncode == 2 and "not a folder" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    (tmp_path / "empty").mkdir()
+    proc = run_cli("verifier", "train", "--data", str(tmp_path / "empty"), "--out", str(tmp_path / "v.pt"))
+    assert proc.returncode == 2 and "no dumped episodes" in proc.stderr
+    # the loop trains on fresh placements only: an official init range is refused before any round runs
+    out = tmp_path / "rest"
+    done = subprocess.run(["bash", str(REPO / "scripts" / "verifier_rest.sh"), str(out), "--suite", "spatial",
+                           "--init", "0-9"], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and done.stderr.strip().splitlines() == [
+        "verifier_rest.sh: --init is set by the loop (fresh placements, round seeds, the sample guard); drop it"]
+    assert not (out / "round-0.run").exists()
