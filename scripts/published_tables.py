@@ -48,7 +48,7 @@ NO_RUN = "no published run"
 
 def published_runs(published: Path) -> Iterator[tuple[str, RunData]]:
     """(name, run) for every folder of `published` holding a manifest.json, in name order."""
-    for folder in sorted(p.parent for p in published.glob("*/manifest.json")):
+    for folder in sorted(p.parent for p in published.glob("*/manifest.json") if not p.parent.name.startswith(".")):
         yield folder.name, load_run_or_summary(folder)
 
 

@@ -25,6 +25,7 @@ INDEX_NAME = "index.html"
 VERDICT_CLASS = {"shown": "pass", "regression": "fail", "inconclusive": "inconclusive"}
 
 INDEX_CSS = """
+body { max-width: 1640px; }
 td.pass { background: #e8f5e9 !important; font-weight: 600; }
 td.fail { background: #fdecea !important; font-weight: 600; }
 td.inconclusive { background: #fff8e1 !important; font-weight: 600; }
@@ -149,7 +150,8 @@ def render_index(rows: list[IndexRow], root_label: str, margin: float = DEFAULT_
         notes = "".join(f"<br><small>{e(n)}</small>" for n in r.notes)
         body.append(f'<tr><td class="run">{e(r.run)}{notes}</td><td>{e(r.suite)}</td><td>{backbone}</td>'
                     f"<td>{e(condition)}</td><td>{e(r.guard)}</td><td class=\"num\">{e(r.pairs)}</td>"
-                    f"<td>{e(r.unguarded)}</td><td>{e(r.guarded)}</td><td>{e(r.difference)}</td>"
+                    f'<td class="num">{e(r.unguarded)}</td><td class="num">{e(r.guarded)}</td>'
+                    f"<td>{e(r.difference)}</td>"
                     f"{verdict}<td>{report}</td></tr>")
     if not rows:
         body.append(f'<tr><td colspan="{len(HEADERS)}">no run here (no folder with a manifest.json)</td></tr>')
