@@ -17,6 +17,11 @@ The connection is opened in `load()` (waiting up to `wait_s` for the server), it
 each record's `backbone_report` holds every query's round-trip time and the server's own timing when it sends one.
 A connection lost during an episode fails that episode (phase `query`, the reason in the message); the next
 episode reconnects.
+
+A server is untrusted like any peer (docs/trust.md): its frames are decoded by `harness.wire.unpack`, a frame over
+`max_frame_mb` is refused from its header, the metadata's `rcrm_harness` entry and every reply are type-checked,
+and a reply that is not a finite k x 7 chunk fails the episode with `BadServerReply` naming the server (the
+connection is dropped; the next episode reconnects). It never costs more than that episode.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.backbone import CAMERAS, Backbone, BackboneSpec, EpisodeContext, Observation, chunk_size_param
+from harness.backbone import ACTION_DIM, CAMERAS, Backbone, BackboneSpec, EpisodeContext, Observation, chunk_size_param
 from harness.errors import UsageError
 from harness.params import param
 from harness.serve import EPISODE_KEY, IMAGE_KEYS, META_KEY, PROMPT_KEY, ROBOT_KEY, STATE_KEY, STEP_KEY
@@ -51,6 +56,8 @@ class OpenPIParams:
     resize: int = param(224, lo=0, hi=4096, help="resize_with_pad size of both cameras (OpenPI: 224; 0 = as rendered); "
                         "an rcrm-harness server gets frames as rendered")
     wait_s: float = param(0.0, lo=0.0, hi=86_400.0, help="how long to wait for the server to accept a connection")
+    max_frame_mb: float = param(8.0, lo=0.01, hi=4096.0, help="largest frame taken from the server, in MiB (a reply "
+                                "is a few KB); a larger one fails the episode before it is read")
     as_served: bool = param(False, help="records name the served backbone (set by run's own shared model)")
 
 
@@ -62,6 +69,48 @@ class ServerConnectionLost(ConnectionError):
     """The connection broke during a query."""
 
 
+class BadServerReply(RuntimeError):
+    """The server sent what the protocol does not allow: a malformed or oversized frame, metadata of the wrong
+    shape, a reply that is not a finite k x 7 chunk. The message names the server and the broken rule."""
+
+
+def frame_too_big(exc: Exception) -> bool:
+    """Whether this end closed the connection because a frame was over its `max_size` (code 1009)."""
+    from websockets.frames import CloseCode
+
+    sent = getattr(exc, "sent", None)
+    return sent is not None and sent.code == CloseCode.MESSAGE_TOO_BIG
+
+
+def check_metadata(meta: Any, uri: str) -> dict[str, Any]:
+    """The server's metadata, with the harness server's `rcrm_harness` entry type-checked (the client builds its
+    spec from it); a plain OpenPI server's metadata goes to the manifest as it is."""
+    from harness.wire import WireError, expect
+
+    if not isinstance(meta, dict):
+        return {"metadata": meta}
+    if META_KEY not in meta:
+        return meta
+    try:
+        served = expect(meta[META_KEY], dict, META_KEY)
+        spec = expect(served.get("spec"), dict, f"{META_KEY}.spec")
+        for key, types in (("protocol", int), ("backbone", str), ("backbone_version", str)):
+            expect(served.get(key), types, f"{META_KEY}.{key}")
+        for key, types in (("stochastic", bool), ("max_batch", int), ("describe", dict)):  # read with defaults
+            if key in served:
+                expect(served[key], types, f"{META_KEY}.{key}")
+        for key, types in (("chunk_size", int), ("cameras", list), ("privileged", bool), ("proprio", bool)):
+            expect(spec.get(key), types, f"{META_KEY}.spec.{key}")
+        if spec["chunk_size"] < 1:
+            raise WireError(f"{META_KEY}.spec.chunk_size must be >= 1, got {spec['chunk_size']}")
+        unknown = [c for c in spec["cameras"] if c not in CAMERAS]
+        if unknown:
+            raise WireError(f"{META_KEY}.spec.cameras must be among {list(CAMERAS)}, got {unknown}")
+    except WireError as exc:
+        raise BadServerReply(f"the policy server at {uri} sent bad metadata: {exc}") from None
+    return meta
+
+
 def server_uri(params: OpenPIParams) -> str:
     uri = params.host if params.host.startswith(("ws://", "wss://")) else f"ws://{params.host}"
     return f"{uri}:{params.port}" if params.port else uri
@@ -71,7 +120,7 @@ def connect(params: OpenPIParams) -> tuple[Any, dict[str, Any]]:
     """Open a connection and read the server's metadata, retrying refused connections for `wait_s` seconds."""
     from websockets.sync.client import connect as ws_connect
 
-    from harness.wire import unpack
+    from harness.wire import WireError, unpack
 
     uri = server_uri(params)
     api_key = params.api_key or os.environ.get(API_KEY_VARIABLE, "")
@@ -84,20 +133,34 @@ def connect(params: OpenPIParams) -> tuple[Any, dict[str, Any]]:
         try:
             # A long ping timeout: this process answers pings from a background thread, which gets no GIL while a
             # scene compiles (tens of seconds on a loaded machine); the default 20 s would close a healthy link.
-            ws = ws_connect(uri, compression=None, max_size=None, additional_headers=headers, proxy=None,
-                            open_timeout=max(10.0, params.wait_s), ping_interval=20, ping_timeout=300, **legacy)
-            meta = unpack(ws.recv(timeout=max(10.0, params.wait_s)))
-            return ws, meta if isinstance(meta, dict) else {"metadata": meta}
+            ws = ws_connect(uri, compression=None, max_size=max_frame_bytes(params), additional_headers=headers,
+                            proxy=None, open_timeout=max(10.0, params.wait_s), ping_interval=20, ping_timeout=300,
+                            **legacy)
+            frame = ws.recv(timeout=max(10.0, params.wait_s))
         except Exception as exc:  # noqa: BLE001 - refused, reset, bad handshake: retried until the deadline
             if ws is not None:  # connected, but no metadata came: close it before the next try
                 try:
                     ws.close()
                 except Exception:  # noqa: BLE001 - it is already broken
                     pass
+            if frame_too_big(exc):  # the server answered: with what no retry will change
+                raise BadServerReply(f"the policy server at {uri} sent metadata over max_frame_mb="
+                                     f"{params.max_frame_mb:g}") from None
             if time.monotonic() >= deadline:
                 raise ServerUnreachable(f"no policy server at {uri} after waiting {params.wait_s:g} s "
                                         f"({type(exc).__name__}: {exc})") from None
             time.sleep(min(0.5, max(0.0, deadline - time.monotonic())))
+            continue
+        try:
+            return ws, check_metadata(unpack(frame), uri)
+        except (WireError, BadServerReply) as exc:
+            ws.close()
+            raise exc if isinstance(exc, BadServerReply) else BadServerReply(
+                f"the policy server at {uri} sent bad metadata: {exc}") from None
+
+
+def max_frame_bytes(params: OpenPIParams) -> int:
+    return int(params.max_frame_mb * 2**20)
 
 
 def resamples(metadata: dict[str, Any]) -> bool:
@@ -129,6 +192,8 @@ class RemoteBackbone(Backbone):
         """Before anything is written: the server must answer (after `wait_s`)."""
         try:
             ws, _ = connect(params)
+        except BadServerReply as exc:
+            raise UsageError(f"openpi: {exc}") from None
         except ServerUnreachable as exc:
             raise UsageError(f"openpi: {exc}; start it (rcrm-harness serve ..., or OpenPI's scripts/serve_policy.py), "
                              "or fix host=/port=, or give it time with wait_s=") from None
@@ -214,7 +279,7 @@ class RemoteBackbone(Backbone):
     def act(self, obs: Observation) -> np.ndarray:
         from websockets.exceptions import ConnectionClosed
 
-        from harness.wire import pack, unpack
+        from harness.wire import pack
 
         if self._ws is None:
             raise ServerConnectionLost(f"no connection to {self.uri} (lost earlier in this episode)")
@@ -223,6 +288,8 @@ class RemoteBackbone(Backbone):
             reply, took_ms = self._round_trip(frame)
         except (ConnectionClosed, OSError) as exc:
             self._drop()
+            if frame_too_big(exc):
+                raise self._bad(f"a frame over max_frame_mb={self.params.max_frame_mb:g}", obs.step) from None
             if self._report["round_trip_ms"]:  # the server held this episode's state (action queues): it is gone
                 raise ServerConnectionLost(f"connection to {self.uri} lost during the query at step {obs.step}: "
                                            f"{type(exc).__name__}: {exc}") from None
@@ -236,20 +303,20 @@ class RemoteBackbone(Backbone):
                 reply, took_ms = self._round_trip(frame)
             except (ConnectionClosed, OSError) as again:
                 self._drop()
+                if frame_too_big(again):
+                    raise self._bad(f"a frame over max_frame_mb={self.params.max_frame_mb:g}", obs.step) from None
                 raise ServerConnectionLost(f"connection to {self.uri} lost during the query at step {obs.step}, "
                                            f"also after reconnecting: {type(again).__name__}: {again}") from None
         self._report["round_trip_ms"].append(took_ms)
         if isinstance(reply, str):
             self._drop()
             last = [line for line in reply.strip().splitlines() if line.strip()][-1:] or ["(empty)"]
-            raise RuntimeError(f"the policy server at {self.uri} failed: {last[0]}")
-        answer = unpack(reply)
-        timing = answer.get("server_timing") if isinstance(answer, dict) else None
+            raise RuntimeError(f"the policy server at {self.uri} failed: {last[0][:500]}")
+        actions, timing = self._answer(reply, obs.step)
         if timing is not None:
             from harness.wire import jsonable
 
             self._report["server_timing"].append(jsonable(timing))
-        actions = np.asarray(answer["actions"], dtype=np.float64)
         if self.served:
             return actions
         if actions.ndim != 2 or len(actions) < self.params.chunk_size:
@@ -257,6 +324,27 @@ class RemoteBackbone(Backbone):
             raise ValueError(f"replan_steps={self.params.chunk_size}, but the server returned actions of shape "
                              f"{tuple(actions.shape)}")
         return actions[: self.params.chunk_size]
+
+    def _answer(self, reply: bytes, step: int) -> tuple[np.ndarray, dict | None]:
+        """The reply's actions, a finite k x 7 float64 chunk (k >= 1), and its `server_timing`; anything else drops
+        the connection and raises `BadServerReply`."""
+        from harness.wire import WireError, expect, expect_array, unpack
+
+        try:
+            answer = expect(unpack(reply), dict, "a reply")
+            actions = expect_array(answer.get("actions"), "actions", ndim=2, kinds="iuf", finite=True)
+            if actions.shape[0] < 1 or actions.shape[1] != ACTION_DIM:
+                raise WireError(f"actions must be k x {ACTION_DIM} with k >= 1, got shape {tuple(actions.shape)}")
+            timing = answer.get("server_timing")
+            if timing is not None:
+                expect(timing, dict, "server_timing")
+        except WireError as exc:
+            self._drop()
+            raise self._bad(str(exc), step) from None
+        return np.asarray(actions, dtype=np.float64), timing
+
+    def _bad(self, what: str, step: int) -> BadServerReply:
+        return BadServerReply(f"the policy server at {self.uri} sent a bad reply at step {step}: {what}")
 
     def _round_trip(self, frame: bytes) -> tuple[Any, float]:
         """One query on the open connection: the reply and its round trip in milliseconds."""

@@ -138,7 +138,9 @@ def start_shared_model(config: RunConfig, gpus: int) -> SharedModel:
             ready.unlink(missing_ok=True)
             log = log_dir / f"shared-model-{i}.log"
             cmd = [sys.executable, "-m", "harness.cli", "serve", "--backbone", config.backbone, "--host", bind,
-                   "--port", "0", "--ready-file", str(ready), "--exit-with", str(os.getpid())]
+                   "--port", "0", "--ready-file", str(ready), "--exit-with", str(os.getpid()),
+                   # every worker holds a connection, and a reconnecting one may briefly hold two
+                   "--max-connections", str(max(64, 2 * config.workers))]
             for key, value in config.backbone_opts:
                 cmd += ["--backbone-opt", f"{key}={value}"]
             for plugin in config.plugins:

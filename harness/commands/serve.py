@@ -13,6 +13,7 @@ from pathlib import Path
 from harness.errors import UsageError
 from harness.params import parse_params, split_assignments
 from harness.registry import build_registry
+from harness.serve import Limits
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -28,6 +29,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "do not depend on which queries arrived together), N, or auto (what the backbone declares)")
     p.add_argument("--max-wait-ms", type=float, default=5.0,
                    help="how long a query waits for others to share its forward pass (default 5 ms)")
+    limits = Limits()
+    p.add_argument("--max-frame-mb", type=float, default=limits.max_frame_mb,
+                   help=f"largest frame a client may send, in MiB (default {limits.max_frame_mb:g}; a query of the "
+                   "harness's client is ~0.4); a larger one closes its connection before it is read")
+    p.add_argument("--max-connections", type=int, default=limits.max_connections,
+                   help=f"clients served at once (default {limits.max_connections}); one more is answered HTTP 503")
+    p.add_argument("--handshake-timeout-s", type=float, default=limits.handshake_timeout_s,
+                   help=f"time a client has to finish the websocket handshake (default {limits.handshake_timeout_s:g})")
+    p.add_argument("--idle-timeout-s", type=float, default=limits.idle_timeout_s,
+                   help=f"a client that sends no frame for this long is disconnected (default {limits.idle_timeout_s:g})")
+    p.add_argument("--debug", action="store_true",
+                   help="send a failing query's full traceback to the client (default: one line; the log keeps it)")
     p.add_argument("--plugin", action="append", default=[], metavar="MODULE", help="load an unpackaged plugin module")
     p.add_argument("--ready-file", help=argparse.SUPPRESS)  # the bound port is written here once serving (run's own server)
     p.add_argument("--exit-with", type=int, help=argparse.SUPPRESS)  # stop when this process is gone
@@ -65,6 +78,16 @@ def _max_batch(text: str) -> int | None:
     return value
 
 
+def _limits(args: argparse.Namespace) -> Limits:
+    """What one client may cost, from the options; every value must be positive (and finite)."""
+    for flag, value in (("--max-frame-mb", args.max_frame_mb), ("--max-connections", args.max_connections),
+                        ("--handshake-timeout-s", args.handshake_timeout_s), ("--idle-timeout-s", args.idle_timeout_s)):
+        if not 0 < value < float("inf"):
+            raise UsageError(f"{flag} {value}: must be a positive number")
+    return Limits(max_frame_mb=args.max_frame_mb, max_connections=args.max_connections,
+                  handshake_timeout_s=args.handshake_timeout_s, idle_timeout_s=args.idle_timeout_s)
+
+
 def main(args: argparse.Namespace) -> int:
     from harness.serve import run_server
 
@@ -73,6 +96,7 @@ def main(args: argparse.Namespace) -> int:
     max_batch = _max_batch(args.max_batch)
     if args.max_wait_ms < 0:
         raise UsageError(f"--max-wait-ms {args.max_wait_ms}: must be >= 0")
+    limits = _limits(args)
     try:
         import websockets  # noqa: F401
     except ImportError:
@@ -92,7 +116,7 @@ def main(args: argparse.Namespace) -> int:
 
     try:
         run_server(backbone, args.host, args.port, max_wait_s=args.max_wait_ms / 1000, max_batch=max_batch,
-                   api_key=args.api_key, on_ready=ready, exit_with=args.exit_with)
+                   api_key=args.api_key, limits=limits, debug=args.debug, on_ready=ready, exit_with=args.exit_with)
     except OSError as exc:
         raise UsageError(f"cannot serve on {args.host}:{args.port}: {exc.strerror or exc}") from None
     except KeyboardInterrupt:
