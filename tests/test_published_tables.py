@@ -34,6 +34,16 @@ def tables(*args: str | Path) -> subprocess.CompletedProcess:
                           timeout=300, cwd=REPO)
 
 
+def tables_module():
+    """scripts/published_tables.py imported as a module (its registry and table functions)."""
+    sys.path.insert(0, str(REPO / "scripts"))
+    try:
+        import published_tables
+    finally:
+        sys.path.remove(str(REPO / "scripts"))
+    return published_tables
+
+
 def docs_copy(tmp_path: Path) -> Path:
     """README.md and docs/*.md copied to a temporary root (the published runs stay where they are)."""
     root = tmp_path / "repo"
@@ -93,11 +103,7 @@ def test_an_unknown_table_name_and_an_unclosed_marker_fail_the_check(tmp_path):
 
 
 def test_privileged_runs_say_so_in_every_table_that_shows_them():
-    sys.path.insert(0, str(REPO / "scripts"))
-    try:
-        import published_tables as pt
-    finally:
-        sys.path.remove(str(REPO / "scripts"))
+    pt = tables_module()
     shown = 0
     for name, fn in pt.TABLES.items():
         text = fn(PUBLISHED)
@@ -152,11 +158,7 @@ def test_publish_run_refuses_a_renamed_run_and_keeps_only_the_summary_of_a_large
     dest = tmp_path / "published" / "demo"
     assert not (dest / "records.jsonl.gz").exists()
     assert json.loads((dest / "PUBLISHED.json").read_text())["records"].startswith("no records")
-    sys.path.insert(0, str(REPO / "scripts"))
-    try:
-        import published_tables as pt
-    finally:
-        sys.path.remove(str(REPO / "scripts"))
+    pt = tables_module()
     assert "summary only" in pt.published_index(tmp_path / "published")
     # a summary that its records do not give is refused
     summary = json.loads((run / "summary.json").read_text())
@@ -164,3 +166,17 @@ def test_publish_run_refuses_a_renamed_run_and_keeps_only_the_summary_of_a_large
     write_json_atomic(run / "summary.json", summary)
     done = publish(run, "demo", tmp_path / "published")
     assert done.returncode == 2 and "differs from the statistics its records give" in done.stderr
+
+
+def test_learned_clean_lists_a_lerobot_run_by_checkpoint_name_not_by_its_path(tmp_path):
+    run = constructed_run(tmp_path / "runs" / "learned-t0")
+    m = json.loads((run / "manifest.json").read_text())
+    m["backbone"] |= {"name": "lerobot", "options": {"path": "/home/someone/ckpt/t0/checkpoints/003000/pretrained_model"},
+                      "loaded": {"describe": {"checkpoint_digest": "abcdef0123456789"}}}
+    write_json_atomic(run / "manifest.json", m)
+    assert publish(run, "learned-t0", tmp_path / "published").returncode == 0
+    pt = tables_module()
+    rows = pt.learned_clean(tmp_path / "published").splitlines()[2:]
+    assert len(rows) == 2 * 3  # both arms, three tasks
+    assert rows[0].startswith("| learned-t0 | libero_spatial | 0 (task_0) | checkpoints/003000 (abcdef012345) | ")
+    assert "/home/someone" not in "\n".join(rows)
