@@ -198,6 +198,7 @@ def test_a_real_guarded_run_dumps_queries_the_verifier_trains_on_and_then_select
         model.with_suffix(".card.md").read_text()
     assert card["card"]["data"]["files"] == 2 and card["card"]["data"]["episodes_without_outcome"] == 0
     assert meta["inputs"]["image_size"] == 64 and meta["inputs"]["chunk_len"] == 8
+    _check_the_dump_reader(run / "dump", tmp_path)
     # the model drives the guard (not privileged: no expert label in this run)
     proc = run_cli(*common[:-2], "--init", "fresh:1@1", "--guard-opt", "selector=verifier",
                    "--guard-opt", f"path={model}", "--out", str(tmp_path / "r1.run"))
@@ -211,6 +212,36 @@ def test_a_real_guarded_run_dumps_queries_the_verifier_trains_on_and_then_select
     proc = run_cli(*common[:-2], "--init", "fresh:1@1", "--guard-opt", "selector=verifier",
                    "--guard-opt", f"path={model.with_suffix('.card.json')}", "--out", str(tmp_path / "bad.run"))
     assert proc.returncode == 2 and "not a model file" in proc.stderr and not (tmp_path / "bad.run").exists()
+
+
+def _check_the_dump_reader(dump, tmp_path):
+    """The same episodes give the same data whatever folders hold them and in what order; a folder named twice, and
+    a dump without expert labels, are refused."""
+    import shutil
+
+    from harness.guard.sample.verifier_data import DumpSource, read_queries
+
+    files = sorted(dump.glob("*.npz"))
+    a, b = tmp_path / "a", tmp_path / "b"
+    for folder, part in ((a, files[:1]), (b, files[1:])):
+        folder.mkdir()
+        for f in part:
+            shutil.copy(f, folder / f.name)
+    records = (dump.parent / "records.jsonl",)
+    one, digest = read_queries([DumpSource(dump, records)])[0::2]
+    for order in ([a, b], [b, a]):
+        again, digest_again = read_queries([DumpSource(f, records) for f in order])[0::2]
+        assert digest_again == digest and np.array_equal(again.candidates, one.candidates)
+        assert again.episodes == one.episodes and np.array_equal(again.success, one.success)
+    with pytest.raises(UsageError, match="given twice"):
+        read_queries([DumpSource(dump, records), DumpSource(a, records)])
+    unlabelled = tmp_path / "unlabelled"
+    unlabelled.mkdir()
+    with np.load(files[0]) as z:
+        arrays = {k: z[k] for k in z.files}
+    np.savez(unlabelled / files[0].name, **{**arrays, "expert_ok": np.zeros_like(arrays["expert_ok"])})
+    with pytest.raises(UsageError, match="label=expert"):
+        read_queries([DumpSource(unlabelled, records)])
 
 
 def test_training_and_the_rest_loop_refuse_bad_input_in_one_line(tmp_path):

@@ -41,6 +41,8 @@ class VerifierCommand(Command):
         t.add_argument("--lr", type=float, default=1e-3)
         t.add_argument("--width", type=int, default=64, help="network width (default 64)")
         t.add_argument("--vocab", type=int, default=512, help="hashed bag-of-words size (default 512)")
+        t.add_argument("--value-weight", type=float, default=0.5,
+                       help="weight of the value head's loss (0: no value channel is learned; default 0.5)")
         t.set_defaults(handler=_train)
         p.set_defaults(handler=lambda args: _no_action(p))
 
@@ -61,7 +63,10 @@ def _train(args: argparse.Namespace) -> int:
         raise UsageError(f"--heldout {args.heldout}: must be in (0, 1)")
     if args.epochs < 1 or args.width < 4 or args.vocab < 8:
         raise UsageError("--epochs must be >= 1, --width >= 4, --vocab >= 8")
-    cfg = TrainConfig(seed=args.seed, epochs=args.epochs, heldout=args.heldout, lr=args.lr, width=args.width)
+    if not args.lr > 0 or not args.value_weight >= 0:
+        raise UsageError(f"--lr {args.lr} must be > 0 and --value-weight {args.value_weight} >= 0")
+    cfg = TrainConfig(seed=args.seed, epochs=args.epochs, heldout=args.heldout, lr=args.lr, width=args.width,
+                      value_weight=args.value_weight)
     meta = fit_from_dumps(dump_sources(args.data, args.records), Path(args.out), cfg, rounds=args.rounds, vocab_size=args.vocab)
     te = meta["card"]["heldout"]
     acc = "n/a" if te["pairwise_accuracy"] is None else f"{te['pairwise_accuracy']:.3f}"
