@@ -51,8 +51,5 @@ def check_options(options: SelectorOptions) -> None:
 
 
 def make_selector(options: SelectorOptions) -> VerifierSelector:
-    import torch
-
-    # one thread per worker: the run's workers already share the cores, and scores stay bit-identical across them
-    torch.set_num_threads(1)
+    # torch's thread count is left as the worker set it: a backbone in the same process (ACT) runs on it too
     return VerifierSelector(_load(options))
