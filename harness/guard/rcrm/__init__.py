@@ -6,7 +6,8 @@
 - `centering.py`: contextual centering (running mean before the update, per context key);
 - `calibration.py`: clean-episode calibration, conformal p-values, risk;
 - `repair.py`: repair candidates (project, plan, vote) and the cost budget;
-- `audit.py`: candidate evaluations and the JSON-safe pieces of decision records;
+- `audit.py`: candidate evaluations, the JSON-safe pieces of decision records, and the evidence a record keeps;
+- `rederive.py`: `rcrm-harness audit`: every repair's risk recomputed from a record's evidence;
 - `guard.py`: the guard class;
 - `params.py`: the options and the variants.
 """

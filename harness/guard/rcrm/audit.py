@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import base64
 import binascii
+import hashlib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -140,13 +141,16 @@ class Evidence:
     from the returned chunk's row (the guard's per-action check, or a layer below it). From these the audit
     rebuilds the executed trajectory (checked against the episode loop's own `actions_digest`), the guard's
     history and context center at every query, and each repair's risk before and after. Only the queries' inputs
-    are kept: the executed actions are the returned rows, so a record grows by about one chunk per query."""
+    are kept: the executed actions are the returned rows, so a record grows by about one chunk per query (~100
+    bytes a step). Each query also keeps a short digest of the actions that ran after it, taken as they ran: the
+    loop's digest proves the trajectory, this one says at which query an edit lies."""
 
     queries: list[list[int]] = field(default_factory=list)  # [step, received rows, returned rows, executed]
     proprio: list[np.ndarray] = field(default_factory=list)
     received: list[np.ndarray] = field(default_factory=list)
     returned: list[tuple[int, np.ndarray]] = field(default_factory=list)
     overrides: list[tuple[int, np.ndarray]] = field(default_factory=list)
+    ran: list[Any] = field(default_factory=list)  # per query: a digest of the executed actions, fed as they run
     _current: np.ndarray | None = None
 
     def query(self, step: int, proprio: np.ndarray, received: np.ndarray, returned: np.ndarray) -> None:
@@ -157,6 +161,7 @@ class Evidence:
         self.received.append(rec.copy())
         if not same(rec, out):
             self.returned.append((int(step), out.copy()))
+        self.ran.append(hashlib.blake2b(digest_size=8))
         self._current = out
 
     def executed(self, action: np.ndarray) -> None:
@@ -167,6 +172,7 @@ class Evidence:
         pos = q[3]
         if pos >= len(self._current) or not same(a, self._current[pos]):
             self.overrides.append((q[0] + pos, a.copy()))
+        self.ran[-1].update(a.astype("<f8").tobytes())
         q[3] += 1
 
     def as_dict(self) -> dict[str, Any]:
@@ -174,7 +180,16 @@ class Evidence:
         props = np.vstack(self.proprio) if self.proprio else np.zeros((0, PROPRIO_DIM))
         return {"encoding": ENCODING, "queries": [list(q) for q in self.queries], "proprio": pack(props),
                 "received": pack(rows), "returned": [[s, pack(a)] for s, a in self.returned],
-                "overrides": [[s, pack(a[None, :])] for s, a in self.overrides]}
+                "overrides": [[s, pack(a[None, :])] for s, a in self.overrides],
+                "ran": [h.hexdigest() for h in self.ran]}
+
+
+def ran_digest(actions: np.ndarray) -> str:
+    """`Evidence.ran`'s digest of a query's executed actions."""
+    h = hashlib.blake2b(digest_size=8)
+    for a in np.asarray(actions, dtype=np.float64).reshape(-1, ACTION_DIM):
+        h.update(a.astype("<f8").tobytes())
+    return h.hexdigest()
 
 
 @dataclass(frozen=True)
@@ -187,6 +202,7 @@ class Query:
     returned: np.ndarray
     repaired: bool
     executed: int
+    ran: str  # the digest of its executed actions, as they ran
 
 
 def read_evidence(doc: Any) -> tuple[list[Query], dict[int, np.ndarray]]:
@@ -211,16 +227,19 @@ def read_evidence(doc: Any) -> tuple[list[Query], dict[int, np.ndarray]]:
         return {e[0]: unpack(e[1], ACTION_DIM) for e in entries}
 
     returned, overrides = by_step("returned"), by_step("overrides")
+    ran = doc.get("ran")
+    if not isinstance(ran, list) or len(ran) != len(queries) or not all(isinstance(x, str) for x in ran):
+        raise ValueError("evidence.ran must hold one digest string per query")
     out: list[Query] = []
     start = 0
-    for (step, n_received, n_returned, n_executed), proprio in zip(queries, props):
+    for (step, n_received, n_returned, n_executed), proprio, digest in zip(queries, props, ran):
         received = rows[start:start + n_received]
         start += n_received
         chunk = returned.get(step, received)
         if len(chunk) != n_returned:
             raise ValueError(f"evidence at step {step}: the returned chunk has {len(chunk)} rows, the query says "
                              f"{n_returned}")
-        out.append(Query(step, proprio, received, chunk, step in returned, n_executed))
+        out.append(Query(step, proprio, received, chunk, step in returned, n_executed, digest))
     unknown = sorted(set(returned) - {q.step for q in out})
     if unknown:
         raise ValueError(f"evidence.returned names step {unknown[0]}, which is no query's step")

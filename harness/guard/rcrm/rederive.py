@@ -26,7 +26,7 @@ import numpy as np
 
 from harness.backbone import EpisodeContext
 from harness.episode import actions_digest
-from harness.guard.rcrm.audit import Query, executed_actions, num, read_evidence
+from harness.guard.rcrm.audit import Query, executed_actions, num, ran_digest, read_evidence
 from harness.guard.rcrm.calibration import read
 from harness.guard.rcrm.centering import context_key
 from harness.guard.rcrm.channels import load_channel_model
@@ -147,6 +147,14 @@ class Auditor:
                        f"returned chunk or an override differs from what ran)")
         if len(queries) != record.policy_queries:
             out.append(f"evidence: {len(queries)} queries, the episode loop counted {record.policy_queries}")
+        done = 0
+        for q in queries:
+            rows = executed[done:done + q.executed]
+            done += q.executed
+            if ran_digest(rows) != q.ran:
+                what = "the returned chunk" if q.repaired else "the received chunk"
+                out.append(f"step {q.step}: evidence: the {q.executed} executed actions that {what} implies are not "
+                           f"the ones that ran after this query (digest {ran_digest(rows)}, {q.ran} as they ran)")
         return out
 
     def _replay(self, record: Any, report: dict[str, Any], queries: list[Query], executed: np.ndarray,
