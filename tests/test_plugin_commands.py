@@ -148,7 +148,8 @@ def test_a_command_whose_parser_breaks_is_named_and_the_others_still_work(tmp_pa
 def test_rest_is_the_rcrm_guards_command_and_leaves_with_its_plugin(monkeypatch, capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out
-    assert "plugin 'builtin_guards' (rcrm-harness" in out and "guard rcrm, command rest" in out
+    (line,) = [l for l in out.splitlines() if "plugin 'builtin_guards' (rcrm-harness" in l]
+    assert "guard rcrm" in line and "command rest" in line
     without_guards = ",".join(p for p in BUILTIN_PLUGINS.split(",") if p != "builtin_guards")
     monkeypatch.setenv("RCRM_HARNESS_PLUGINS", without_guards)
     assert main(["rest", "--suite", "spatial"]) == 2
