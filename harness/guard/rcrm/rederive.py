@@ -123,7 +123,11 @@ class Auditor:
             return problems + [f"evidence: {exc}"]
         self.rederived += 1
         problems += self._trajectory(record, queries, executed)
-        return by_step(problems + self._replay(record, report, queries, executed, overrides))
+        try:
+            problems += self._replay(record, report, queries, executed, overrides)
+        except (TypeError, ValueError, KeyError, IndexError) as exc:  # a record is untrusted: a bad one is a line
+            problems.append(f"the guard report is malformed ({type(exc).__name__}: {exc})")
+        return by_step(problems)
 
     def _digests(self, report: dict[str, Any]) -> list[str]:
         out = []
