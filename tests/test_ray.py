@@ -101,3 +101,47 @@ def test_a_cluster_route_that_is_loopback_is_refused_in_one_line(monkeypatch):
     monkeypatch.setattr(socket, "socket", LoopbackRoute)
     with pytest.raises(UsageError, match="RCRM_HARNESS_SERVE_HOST"):
         serving_host(config)
+
+
+LISTENERS = """
+import json, sys
+import psutil
+from harness.cli import build_parser
+from harness.commands.run import config_from_args
+from harness.executors.ray import RayTransport
+
+config = config_from_args(build_parser().parse_args(["run", "--suite", "spatial", "--executor", "ray"]))[0]
+transport = RayTransport(config, "ports", sys.argv[1])
+transport.open(1)
+ray = transport._ray
+ray.get(ray.remote(lambda: 0).remote())  # a worker process: it listens too
+try:
+    procs = psutil.Process().children(recursive=True) + [psutil.Process()]
+    found = []
+    for proc in procs:
+        try:
+            found += [(proc.name(), c.laddr.ip) for c in proc.net_connections("inet") if c.status == "LISTEN"]
+        except psutil.NoSuchProcess:
+            pass
+    print(json.dumps(found))
+finally:
+    transport.close([])
+"""
+
+
+def test_a_private_ray_instance_listens_on_the_loopback_only(tmp_path):
+    """Every port a private instance opens (GCS, raylet, the workers', the runtime-env agent's) is bound to the
+    loopback: Ray turns `_node_ip_address="127.0.0.1"` into the machine's network address unless told otherwise."""
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO
+
+    proc = subprocess.run([sys.executable, "-c", LISTENERS, str(tmp_path)], capture_output=True, text=True,
+                          timeout=300, cwd=str(REPO))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    listeners = json.loads(proc.stdout.strip().splitlines()[-1])
+    names = {name for name, _ in listeners}
+    assert {"gcs_server", "raylet"} <= names and len(listeners) >= 4, listeners
+    open_ = [(name, ip) for name, ip in listeners if ip not in ("127.0.0.1", "::ffff:127.0.0.1", "::1")]
+    assert not open_, f"Ray listens beyond the loopback: {open_}"

@@ -7,7 +7,12 @@ records.jsonl as episodes finish and a resumed run skips what is there. An actor
 lost node) shows as a Ray error on its next answer.
 
 Without `--address` a private Ray instance is started on this machine: `--workers` CPUs, no dashboard, no metrics
-export, usage statistics off, bound to 127.0.0.1. With `--address` (e.g. `ray://head:10001` or `auto`) the driver
+export, usage statistics off, every service on 127.0.0.1. What such an instance listens on (measured with Ray
+2.61): the GCS, the raylet's node manager and object manager, one gRPC port per worker process and the driver,
+and the runtime-env agent's HTTP port, all on the node's IP, and Ray makes `_node_ip_address="127.0.0.1"` into the
+machine's network address unless it believes clusters are unsupported here (`RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0`,
+its switch for macOS and Windows, set for a private instance only): with it every one of them binds 127.0.0.1.
+No dashboard, dashboard agent, metrics exporter or Ray client server is started. With `--address` (e.g. `ray://head:10001` or `auto`) the driver
 joins that cluster and starts `--workers` actors there; `--save-trajectories` and `--video` files are then written
 on the node that ran the episode (use a shared filesystem for the run directory).
 """
@@ -15,6 +20,7 @@ on the node that ran the episode (use a shared filesystem for the run directory)
 from __future__ import annotations
 
 import os
+import sys
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,6 +33,8 @@ from harness.plan import EpisodeSpec
 FORWARDED_ENV = ("MUJOCO_GL", "PYOPENGL_PLATFORM", "RCRM_HARNESS_GL_OK", "RCRM_HARNESS_PLUGINS", "RCRM_HARNESS_RESET",
                  "LP_NUM_THREADS")
 QUIET_ENV = {"RAY_USAGE_STATS_ENABLED": "0", "RAY_enable_metrics_collection": "0"}
+# Read by Ray when it is imported (and by the processes it starts): a private instance's node IP is the loopback.
+LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 
 
 class EpisodeActor:
@@ -71,7 +79,14 @@ class RayTransport(Transport):
         self.config = config
         self.run_id = run_id
         self.run_dir = run_dir
+        self.private = not config.address or config.address == "local"
+        if self.private:
+            os.environ[LOOPBACK_ENV] = "0"
         self._ray = import_ray()
+        if self.private:
+            constants = getattr(getattr(self._ray, "_private", None), "ray_constants", None)
+            if getattr(constants, "ENABLE_RAY_CLUSTER", False):  # Ray was imported before the variable was set
+                constants.ENABLE_RAY_CLUSTER = False
         self._actor_cls: Any = None
         self.workers_here = 1
         self.connected = False
@@ -87,13 +102,16 @@ class RayTransport(Transport):
         runtime_env = {"env_vars": env_vars} if env_vars else None
         common = {"runtime_env": runtime_env, "log_to_driver": False, "configure_logging": False,
                   "ignore_reinit_error": False}
-        address = self.config.address
-        if address and address != "local":
-            ray.init(address=address, **common)
+        if not self.private:
+            ray.init(address=self.config.address, **common)
         else:
             ray.init(num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1",
                      _system_config={"enable_metrics_collection": False}, **common)
             self.workers_here = workers  # render threads: split this machine's cores only when we fill it
+            node_ip = ray.util.get_node_ip_address()
+            if not node_ip.startswith("127."):
+                print(f"warning: the private Ray instance listens on {node_ip}, not the loopback",
+                      file=sys.stderr, flush=True)
         self.connected = True
 
     def spawn(self, first_task: int | None) -> _Actor:
