@@ -116,8 +116,9 @@ class _Connection:
         state = request.get(STATE_KEY)
         proprio = (np.zeros(8) if state is None else
                    np.asarray(expect_array(state, STATE_KEY, ndim=1, kinds="iuf"), dtype=np.float64))
+        entries = request.get(ROBOT_KEY)
         robot = {expect(k, str, f"a {ROBOT_KEY} key"): np.array(expect_array(v, f"{ROBOT_KEY}[{k}]"))
-                 for k, v in expect(request.get(ROBOT_KEY) or {}, dict, ROBOT_KEY).items()}
+                 for k, v in ({} if entries is None else expect(entries, dict, ROBOT_KEY)).items()}
         step = expect(request.get(STEP_KEY, self.queries), int, STEP_KEY)
         obs = Observation(images=images, proprio=proprio, robot=robot, step=step)
         episode_info = request.get(EPISODE_KEY)

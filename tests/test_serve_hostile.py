@@ -53,6 +53,7 @@ ATTACKS = [
     (msgpack_numpy.packb({**GOOD, "rcrm/episode": {"serial": "one", "instruction": "x"}}), "rcrm/episode.serial"),
     (msgpack_numpy.packb({**GOOD, "rcrm/step": 2.5}), "rcrm/step must be int"),
     (msgpack_numpy.packb({**GOOD, "prompt": 7}), "prompt must be str"),
+    (msgpack_numpy.packb({**GOOD, "rcrm/robot": [np.zeros(3)]}), "rcrm/robot must be map"),
 ]
 
 
@@ -131,7 +132,6 @@ def test_each_bad_frame_costs_its_connection_and_the_server_serves_on(tmp_path):
         _served(server.port)  # and a new OpenPI client is served by the same process
         assert server.proc.poll() is None
         grown_mb = (_peak_rss_kb(server.proc.pid) - baseline) / 1024
-        print(f"peak RSS {baseline / 1024:.0f} MB before the attacks, +{grown_mb:.1f} MB after")
         assert grown_mb < 24, f"the server's peak memory grew by {grown_mb:.0f} MB under attack"
     finally:
         server.stop()
