@@ -26,7 +26,7 @@ import numpy as np
 
 from harness.interfaces.backbone import EpisodeContext
 from harness.pipeline.episode import actions_digest
-from harness.plugins.rcrm.audit import Query, executed_actions, num, read_evidence
+from harness.plugins.rcrm.audit import Query, executed_actions, num, ran_digest, read_evidence
 from harness.plugins.rcrm.calibration import read
 from harness.plugins.rcrm.centering import context_key
 from harness.plugins.rcrm.channels import load_channel_model
@@ -123,7 +123,11 @@ class Auditor:
             return problems + [f"evidence: {exc}"]
         self.rederived += 1
         problems += self._trajectory(record, queries, executed)
-        return by_step(problems + self._replay(record, report, queries, executed, overrides))
+        try:
+            problems += self._replay(record, report, queries, executed, overrides)
+        except (TypeError, ValueError, KeyError, IndexError) as exc:  # a record is untrusted: a bad one is a line
+            problems.append(f"the guard report is malformed ({type(exc).__name__}: {exc})")
+        return by_step(problems)
 
     def _digests(self, report: dict[str, Any]) -> list[str]:
         out = []
@@ -147,6 +151,14 @@ class Auditor:
                        f"returned chunk or an override differs from what ran)")
         if len(queries) != record.policy_queries:
             out.append(f"evidence: {len(queries)} queries, the episode loop counted {record.policy_queries}")
+        done = 0
+        for q in queries:
+            rows = executed[done:done + q.executed]
+            done += q.executed
+            if ran_digest(rows) != q.ran:
+                what = "the returned chunk" if q.repaired else "the received chunk"
+                out.append(f"step {q.step}: evidence: the {q.executed} executed actions that {what} implies are not "
+                           f"the ones that ran after this query (digest {ran_digest(rows)}, {q.ran} as they ran)")
         return out
 
     def _replay(self, record: Any, report: dict[str, Any], queries: list[Query], executed: np.ndarray,
