@@ -387,24 +387,41 @@ class RcrmGuard(Guard):
             cands += found
             best = min(cands, key=Candidate.order) if cands else None
         elif sw.vote and self._want_more(ev, best):
-            while self._want_more(ev, best):
-                n = min(p.votes, self.budget.available(step))
-                if n <= 0:
-                    refused = True
-                    self.budget.refused += 1
-                    break
-                for _ in range(n):
-                    samples.append(np.asarray(requery(), dtype=np.float64))
-                self.budget.spend(step, n)
-                queries += n
-                self._vote_round(samples, n, cands, obs.proprio, key, queries)
-                best = min(cands, key=Candidate.order)
+            best, queries, out_of_budget = self._vote_more(ev, best, samples, cands, step, requery, obs.proprio, key,
+                                                           queries)
+            refused = refused or out_of_budget
         if sw.plan and p.repair == "vote" and self._want_more(ev, best) and queries == 0:
             base = best.ev if best is not None else ev
             planned = self._plan(base, obs.proprio, key)
             if planned is not None:
                 cands.append(self._candidate("plan", f"plan({best.name})" if best is not None else "plan", planned,
                                              obs.proprio, key, queries))
+        return self._decide(step, ev, chunk, cands, switch, queries, refused, search_log)
+
+    def _vote_more(self, ev: Eval, best: Candidate | None, samples: list[np.ndarray], cands: list[Candidate],
+                   step: int, requery: Requery, proprio: np.ndarray, key: str,
+                   queries: int) -> tuple[Candidate | None, int, bool]:
+        """Vote rounds of `votes` re-draws while the best candidate is not good enough and the budget allows:
+        (best candidate, queries spent so far, whether the budget refused a round)."""
+        p = self.params
+        while self._want_more(ev, best):
+            n = min(p.votes, self.budget.available(step))
+            if n <= 0:
+                self.budget.refused += 1
+                return best, queries, True
+            for _ in range(n):
+                samples.append(np.asarray(requery(), dtype=np.float64))
+            self.budget.spend(step, n)
+            queries += n
+            self._vote_round(samples, n, cands, proprio, key, queries)
+            best = min(cands, key=Candidate.order)
+        return best, queries, False
+
+    def _decide(self, step: int, ev: Eval, chunk: np.ndarray, cands: list[Candidate], switch: Any, queries: int,
+                refused: bool, search_log: dict[str, Any] | None) -> np.ndarray:
+        """The chosen repair when it lowers the risk enough and changes something, else the chunk as received;
+        either way its decision record."""
+        p = self.params
         eligible, confirmed = self._confirmed_switch(cands, switch)
         chosen = self._choose(ev, eligible)
         accepted = chosen is not None
