@@ -11,7 +11,7 @@ import pytest
 
 from harness.interfaces.backbone import EpisodeContext, Observation
 from harness.errors import UsageError
-from harness.interfaces.guard import GuardLayer
+from harness.layers.guard import GuardLayer
 from harness.plugins.rcrm import RcrmGuard
 from harness.plugins.rcrm.calibration import KIND, SCHEMA_VERSION, Reference, fit, read
 from harness.plugins.rcrm.centering import ContextCenter, context_key

@@ -1,4 +1,4 @@
-"""The guard interface and the layer that puts a guard on top of the policy stack.
+"""The guard interface (the layer that puts a guard on the policy stack is `harness/layers/guard.py`).
 
 A guard sees the chunk as the action channel delivered it, the observation, and the episode's history; it is never
 told which stressor runs (its inputs are the same objects whatever the stress). It returns the chunk to execute,
@@ -24,7 +24,6 @@ import numpy as np
 
 from harness.interfaces.backbone import EpisodeContext, Observation
 from harness.interfaces.params import NoParams
-from harness.interfaces.policy import EpisodeReports, Layer, Query, ReportingLayer, as_chunk
 
 Requery = Callable[[], np.ndarray]
 
@@ -141,63 +140,3 @@ class Guard(abc.ABC):
 
     def describe(self) -> dict[str, Any]:
         return {}
-
-
-class GuardLayer(ReportingLayer):
-    """Puts a guard on the stack. The guard gets the observation a real verifier could have: with `privileged`
-    stripped, even when the backbone reads the simulator (the scripted expert), unless the guard itself declares
-    `privileged = True` (and the records say so). The layers inside still get the full observation."""
-
-    kind = "guard"
-    watches_steps = True
-
-    def __init__(self, inner: Layer, guard: Guard) -> None:
-        super().__init__(inner)
-        self.guard = guard
-        self.extra_queries = 0
-
-    def _view(self, obs: Observation) -> Observation:
-        if self.guard.privileged or obs.privileged is None:
-            return obs
-        return obs.replace(privileged=None)
-
-    def reset(self, instruction: str, context: EpisodeContext) -> None:
-        self.extra_queries = 0
-        super().reset(instruction, context)
-        given = self.layers()[-1]
-        self.guard.reset(getattr(given, "instruction_given", instruction), context)
-
-    def act(self, obs: Observation, query: Query) -> np.ndarray:
-        chunk = super().act(obs, query)
-        number = query.number
-
-        def requery() -> np.ndarray:
-            nonlocal number
-            number += 1
-            self.extra_queries += 1
-            return super(GuardLayer, self).act(obs, Query(query.step, number))
-
-        return as_chunk(self.guard.review(chunk, self._view(obs), requery), f"guard {self.guard.name}")
-
-    def before_execute(self, action: np.ndarray, obs: Observation) -> np.ndarray:
-        action = super().before_execute(action, obs)
-        return np.asarray(self.guard.before_execute(action, self._view(obs)), dtype=np.float64)
-
-    def observe(self, action: np.ndarray, obs: Observation) -> None:
-        super().observe(action, obs)
-        self.guard.observe(action, self._view(obs))
-
-    def report(self) -> dict[str, Any]:
-        out = {"name": self.guard.name, "version": self.guard.version, "privileged": self.guard.privileged}
-        out.update(self.guard.report())
-        out.setdefault("extra_queries", self.extra_queries)
-        return out
-
-    def add_report(self, reports: EpisodeReports) -> None:
-        try:
-            reports.guard = self.report()
-        except Exception as exc:  # noqa: BLE001 - a report that fails must not cost the episode its record
-            reports.guard = {"name": self.guard.name, "report_error": f"{type(exc).__name__}: {exc}"}
-
-    def label(self) -> str:
-        return f"Guard {self.guard.name}"

@@ -21,6 +21,7 @@ import numpy as np
 from harness.interfaces.backbone import EpisodeContext, Observation
 from harness.interfaces.policy import EpisodeReports, Layer, Query, ReportingLayer, as_chunk
 from harness.interfaces.stressor import ActionStressor, InstructionStressor, ObservationStressor, Stressor
+from harness.layers.guard import GuardLayer
 
 
 class StressLayer(ReportingLayer):
@@ -110,8 +111,6 @@ LAYER_FOR_CHANNEL: dict[str, type[StressLayer]] = {
 def build_stack(backbone_layer: Layer, stressors: Sequence[Stressor], guard: Any = None) -> tuple[Layer, list[Any]]:
     """The policy stack of one arm, in the order of the module docstring, and the sim stressors (which act on the
     env at reset, not in the stack)."""
-    from harness.interfaces.guard import GuardLayer  # the guard layer builds on these layers' module
-
     by_channel: dict[str, list[Stressor]] = {}
     for s in stressors:
         by_channel.setdefault(s.channel, []).append(s)

@@ -19,7 +19,7 @@ from harness.interfaces.backbone import EpisodeContext
 from harness.pipeline.config import Resolved, RunConfig, StressCondition, condition_reach, resolve
 from harness.interfaces.env import TaskEnv
 from harness.pipeline.episode import WAIT_STEPS, EpisodeOutcome, actions_digest, run_episode
-from harness.interfaces.guard import GuardLayer
+from harness.layers.guard import GuardLayer
 from harness.infra.init_source import OFFICIAL, FreshPlacement, init_key, init_token, placement
 from harness.pipeline.plan import EpisodeSpec, pair_key
 from harness.interfaces.policy import BackboneLayer, Layer
