@@ -166,7 +166,12 @@ def test_the_expert_selector_is_privileged_over_a_camera_backbone_and_refused_wh
     assert manifest["guard"]["privileged"] is True
     table = run_cli_script("ceiling_table.py", str(out))
     assert table.returncode == 0, table.stderr
-    assert "| 0 | perturb | expert (privileged) | 3 | 0/1" in table.stdout
+    assert "| 0 | none | perturb | expert (privileged) | 3 | 0/1" in table.stdout
+    # the oracle's curve at the states the run visited: best of the first k candidates' distances
+    best = {k: np.mean([min(d["distances"][:k]) for d in decisions]) for k in (1, 2, 3)}
+    assert best[1] >= best[2] >= best[3] == pytest.approx(np.mean([d["action_error"] for d in decisions]), abs=1e-4)
+    for k in (1, 2, 3):
+        assert f"| 0 | none | perturb | 3 | {k} | {best[k]:.4f} | 12 |" in table.stdout
 
     refused = tmp_path / "refused"
     proc = run_cli(*short(refused, *opts(selector="expert"), steps=12, backbone="zero"), "--require-unprivileged")
