@@ -82,16 +82,17 @@ def frame_too_big(exc: Exception) -> bool:
     return sent is not None and sent.code == CloseCode.MESSAGE_TOO_BIG
 
 
-def check_metadata(meta: Any, uri: str) -> dict[str, Any]:
-    """The server's metadata, with the harness server's `rcrm_harness` entry type-checked (the client builds its
-    spec from it); a plain OpenPI server's metadata goes to the manifest as it is."""
-    from harness.wire import WireError, expect
+def read_metadata(frame: Any, uri: str) -> dict[str, Any]:
+    """The server's metadata frame decoded, with the harness server's `rcrm_harness` entry type-checked (the client
+    builds its spec from it); a plain OpenPI server's metadata goes to the manifest as it is."""
+    from harness.wire import WireError, expect, unpack
 
-    if not isinstance(meta, dict):
-        return {"metadata": meta}
-    if META_KEY not in meta:
-        return meta
     try:
+        meta = unpack(frame)
+        if not isinstance(meta, dict):
+            return {"metadata": meta}
+        if META_KEY not in meta:
+            return meta
         served = expect(meta[META_KEY], dict, META_KEY)
         spec = expect(served.get("spec"), dict, f"{META_KEY}.spec")
         for key, types in (("protocol", int), ("backbone", str), ("backbone_version", str)):
@@ -119,8 +120,6 @@ def server_uri(params: OpenPIParams) -> str:
 def connect(params: OpenPIParams) -> tuple[Any, dict[str, Any]]:
     """Open a connection and read the server's metadata, retrying refused connections for `wait_s` seconds."""
     from websockets.sync.client import connect as ws_connect
-
-    from harness.wire import WireError, unpack
 
     uri = server_uri(params)
     api_key = params.api_key or os.environ.get(API_KEY_VARIABLE, "")
@@ -152,11 +151,10 @@ def connect(params: OpenPIParams) -> tuple[Any, dict[str, Any]]:
             time.sleep(min(0.5, max(0.0, deadline - time.monotonic())))
             continue
         try:
-            return ws, check_metadata(unpack(frame), uri)
-        except (WireError, BadServerReply) as exc:
+            return ws, read_metadata(frame, uri)
+        except BadServerReply:
             ws.close()
-            raise exc if isinstance(exc, BadServerReply) else BadServerReply(
-                f"the policy server at {uri} sent bad metadata: {exc}") from None
+            raise
 
 
 def max_frame_bytes(params: OpenPIParams) -> int:

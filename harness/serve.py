@@ -138,8 +138,10 @@ class _Connection:
         return obs, ("prompt", prompt), prompt, EpisodeContext(**UNKNOWN_CONTEXT)
 
 
-# The type of each `EpisodeContext` field, as the wire carries it (the dataclass's annotations are strings).
-CONTEXT_TYPES = {f.name: {"str": str, "int": int}[str(f.type)] for f in dataclasses.fields(EpisodeContext)}
+# The type of each `EpisodeContext` field, as the wire carries it (the dataclass's annotations are strings); a field
+# of another annotation is passed as it comes.
+_WIRE_TYPES = {"str": str, "int": int, "float": (int, float), "bool": bool}
+CONTEXT_TYPES = {f.name: _WIRE_TYPES.get(str(f.type), object) for f in dataclasses.fields(EpisodeContext)}
 
 
 @dataclass(frozen=True)
