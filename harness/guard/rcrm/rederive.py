@@ -136,10 +136,12 @@ class Auditor:
             out.append(f"calibration: digest {report.get('calibration')!r} in the record, the run's calibration "
                        f"file has {expected!r}")
         models = report.get("models") or {}
-        for slot in sorted(set(models) | set(self.guard.model_digests)):
-            if models.get(slot) != self.guard.model_digests.get(slot):
-                out.append(f"models.{slot}: sha256 {models.get(slot)!r} in the record, the run's {slot} model file "
-                           f"has {self.guard.model_digests.get(slot)!r}")
+        loaded = self.guard.model_digests
+        for slot in sorted(set(models) | set(loaded)):
+            if models.get(slot) != loaded.get(slot):
+                now = (f"the run's {slot} model file has {loaded[slot]!r}" if loaded.get(slot)
+                       else f"the run loads no {slot} model file")
+                out.append(f"models.{slot}: sha256 {models.get(slot)!r} in the record, {now}")
         return out
 
     def _trajectory(self, record: Any, queries: list[Query], executed: np.ndarray) -> list[str]:
