@@ -184,6 +184,16 @@ def test_the_expert_selector_is_privileged_over_a_camera_backbone_and_refused_wh
     assert not any(r.privileged for r in read_records(refused / "records.jsonl"))
 
 
+def test_a_privileged_guard_over_a_camera_backbone_gets_the_simulator_and_the_backbone_does_not(tmp_path):
+    out = tmp_path / "peek"
+    proc = run_cli(*short(out, steps=16, backbone="test-blind")[:-2], "--guard", "test-peek-privileged",
+                   "--plugin", "tests.probe_plugins", "--plugin", "tests.sample_probe_plugins")
+    assert proc.returncode == 0, proc.stderr
+    (g,), (u,) = arms(out)["guarded"], arms(out)["unguarded"]
+    assert g.guard_report["reached_simulator"] == g.guard_report["looked"] > 0 and g.privileged and not u.privileged
+    assert g.backbone_report == u.backbone_report == {"calls": 4, "saw_simulator": 0}
+
+
 def run_cli_script(name: str, *args: str):
     import subprocess
     import sys
