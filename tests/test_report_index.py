@@ -90,7 +90,7 @@ def test_index_lists_every_run_under_a_folder_in_headless_chromium(tmp_path):
             if row[2].startswith("scripted"):
                 assert row[2] == "scripted (privileged)", row
             # no report.html is committed: the cell says how to write one
-            assert row[10] == f"rcrm-harness report published/{name}", row
+            assert row[10] == f"rcrm-harness report {root}/published/{name}", row
     main_job = by_run.get("published/readme-main-job")
     if main_job:
         (row,) = main_job

@@ -32,7 +32,7 @@ td.inconclusive { background: #fff8e1 !important; font-weight: 600; }
 td.error { color: #b00020; }
 span.privileged { color: #b35900; font-weight: 600; }
 td.num { text-align: right; white-space: nowrap; }
-td.run { white-space: nowrap; }
+td.run, td.rate { white-space: nowrap; }
 code { background: #f4f4f4; padding: 0 .2em; font-size: .92em; }
 """
 
@@ -74,7 +74,8 @@ def is_privileged(run: RunData) -> bool:
     return any(a.get("privileged") for a in arms) or bool(spec.get("privileged")) or bool(guard.get("privileged"))
 
 
-def run_rows(run: RunData, name: str, href_base: Path) -> list[IndexRow]:
+def run_rows(run: RunData, name: str, href_base: Path, shown_dir: str) -> list[IndexRow]:
+    """The rows of one run; `shown_dir` is the run's folder as the reader named it (for the report command)."""
     from harness.commands.check import verdict_line
 
     report = run.directory / "report.html"
@@ -82,7 +83,7 @@ def run_rows(run: RunData, name: str, href_base: Path) -> list[IndexRow]:
     base = dict(run=name, suite=str(run.protocol.get("suite", "?")),
                 backbone=str((run.manifest.get("backbone") or {}).get("name") or run.protocol.get("backbone")),
                 privileged=is_privileged(run), guard=str(run.protocol.get("guard") or "off"), report=href,
-                run_dir=name)
+                run_dir=shown_dir)
     notes = [] if run.records or not run.summary else ["summary only (records not kept)"]
     if run.records and run.unfinished_note():
         notes.append(f"unfinished: {len(run.records)} of {run.planned_episodes} episodes")
@@ -115,7 +116,7 @@ def index_rows(root: Path, out_dir: Path, margin: float = DEFAULT_MARGIN) -> lis
         except RunDirError as exc:  # one unreadable folder is one row, not a failed page
             rows.append(IndexRow(run=name, run_dir=name, error=str(exc)))
             continue
-        rows.extend(run_rows(run, name, out_dir))
+        rows.extend(run_rows(run, name, out_dir, directory.as_posix()))
     return rows
 
 
@@ -150,7 +151,7 @@ def render_index(rows: list[IndexRow], root_label: str, margin: float = DEFAULT_
         notes = "".join(f"<br><small>{e(n)}</small>" for n in r.notes)
         body.append(f'<tr><td class="run">{e(r.run)}{notes}</td><td>{e(r.suite)}</td><td>{backbone}</td>'
                     f"<td>{e(condition)}</td><td>{e(r.guard)}</td><td class=\"num\">{e(r.pairs)}</td>"
-                    f'<td class="num">{e(r.unguarded)}</td><td class="num">{e(r.guarded)}</td>'
+                    f'<td class="rate">{e(r.unguarded)}</td><td class="rate">{e(r.guarded)}</td>'
                     f"<td>{e(r.difference)}</td>"
                     f"{verdict}<td>{report}</td></tr>")
     if not rows:
