@@ -166,7 +166,12 @@ def test_the_expert_selector_is_privileged_over_a_camera_backbone_and_refused_wh
     assert manifest["guard"]["privileged"] is True
     table = run_cli_script("ceiling_table.py", str(out))
     assert table.returncode == 0, table.stderr
-    assert "| 0 | perturb | expert (privileged) | 3 | 0/1" in table.stdout
+    assert "| 0 | none | perturb | expert (privileged) | 3 | 0/1" in table.stdout
+    # the oracle's curve at the states the run visited: best of the first k candidates' distances
+    best = {k: np.mean([min(d["distances"][:k]) for d in decisions]) for k in (1, 2, 3)}
+    assert best[1] >= best[2] >= best[3] == pytest.approx(np.mean([d["action_error"] for d in decisions]), abs=1e-4)
+    for k in (1, 2, 3):
+        assert f"| 0 | none | perturb | 3 | {k} | {best[k]:.4f} | 12 |" in table.stdout
 
     refused = tmp_path / "refused"
     proc = run_cli(*short(refused, *opts(selector="expert"), steps=12, backbone="zero"), "--require-unprivileged")
@@ -177,6 +182,16 @@ def test_the_expert_selector_is_privileged_over_a_camera_backbone_and_refused_wh
     proc = run_cli(*short(refused, *opts(selector="random"), steps=4, backbone="zero"), "--require-unprivileged")
     assert proc.returncode == 0, proc.stderr  # the gate says yes to a run that is what it claims
     assert not any(r.privileged for r in read_records(refused / "records.jsonl"))
+
+
+def test_a_privileged_guard_over_a_camera_backbone_gets_the_simulator_and_the_backbone_does_not(tmp_path):
+    out = tmp_path / "peek"
+    proc = run_cli(*short(out, steps=16, backbone="test-blind")[:-2], "--guard", "test-peek-privileged",
+                   "--plugin", "tests.probe_plugins", "--plugin", "tests.sample_probe_plugins")
+    assert proc.returncode == 0, proc.stderr
+    (g,), (u,) = arms(out)["guarded"], arms(out)["unguarded"]
+    assert g.guard_report["reached_simulator"] == g.guard_report["looked"] > 0 and g.privileged and not u.privileged
+    assert g.backbone_report == u.backbone_report == {"calls": 4, "saw_simulator": 0}
 
 
 def run_cli_script(name: str, *args: str):
