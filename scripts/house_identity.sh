@@ -7,7 +7,8 @@
 # TASKS, INIT and FRESH choose the episodes (default tasks 0-1, official init states 0-9 for the paired run and 10
 # fresh placements a task for calibration and rest: 20 pairs each, two envs to build); MAX_STEPS caps every episode
 # (default: the suite's budget); WORKERS the worker processes (default 1); ONLY=OLD_REV produces one commit's
-# results without comparing (to run the two sides at different times).
+# results without comparing (to run the two sides at different times); IGNORE=KEY leaves out a key one side's code
+# does not write yet.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OLD=$1; NEW=$2; WORK="${3:-/tmp/house-identity}"
@@ -37,6 +38,6 @@ produce "$OLD"; produce "$NEW"
 echo "$OLD -> $NEW"
 status=0
 for what in paired calibration.json rest; do
-  "$PY" scripts/same_results.py "$WORK/out-$OLD/$what" "$WORK/out-$NEW/$what" || status=1
+  "$PY" scripts/same_results.py ${IGNORE:+--ignore "$IGNORE"} "$WORK/out-$OLD/$what" "$WORK/out-$NEW/$what" || status=1
 done
 exit $status

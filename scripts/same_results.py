@@ -2,6 +2,8 @@
 
     python scripts/same_results.py OLD NEW        # two run directories, two calibration .json files, or two
                                                   # `rest --out` folders
+    python scripts/same_results.py --ignore ran OLD NEW    # also leave out every key named `ran` (a field one
+                                                           # side's code does not write yet)
 
 Run directories: every line of records.jsonl and summary.json; calibration files: the whole JSON but its three
 provenance keys (`created`, `run_dir`, `command`: when and where it was made); `rest` folders: each round's run
@@ -20,6 +22,7 @@ from typing import Any
 
 
 PROVENANCE = ("created", "run_dir", "command")
+IGNORED: set[str] = set()  # --ignore KEY (repeatable)
 
 
 def is_timing(key: str) -> bool:
@@ -29,7 +32,7 @@ def is_timing(key: str) -> bool:
 
 def untimed(value: Any) -> Any:
     if isinstance(value, dict):
-        return {k: untimed(v) for k, v in value.items() if not is_timing(k)}
+        return {k: untimed(v) for k, v in value.items() if not is_timing(k) and k not in IGNORED}
     if isinstance(value, list):
         return [untimed(v) for v in value]
     return value
@@ -84,6 +87,9 @@ def first_difference(a: Any, b: Any, where: str = "") -> str:
 
 
 def main(argv: list[str]) -> int:
+    while argv[:1] == ["--ignore"] and len(argv) > 2:
+        IGNORED.add(argv[1])
+        argv = argv[2:]
     if len(argv) != 2:
         print(__doc__.strip().splitlines()[2].strip(), file=sys.stderr)
         return 2
