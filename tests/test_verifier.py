@@ -208,6 +208,15 @@ def test_a_real_guarded_run_dumps_queries_the_verifier_trains_on_and_then_select
     (rec,) = read_records(tmp_path / "r1.run" / "records.jsonl")
     assert rec.error is None and rec.guard == "sample:verifier:k4:perturb:sigma0.1"
     assert rec.guard_report["queries_reviewed"] == 3
+    # each query shows the verifier's scores of its K candidates, and the chosen one scores highest
+    for d in rec.guard_report["decisions"]:
+        assert len(d["scores"]) == 4 and d["scores"][d["chosen"]] == max(d["scores"])
+    # the manifest names the model file by its sha256, so the result names the exact model it depends on
+    import hashlib
+
+    files = json.loads((tmp_path / "r1.run" / "manifest.json").read_text())["guard"]["files"]
+    assert files["verifier"]["sha256"] == hashlib.sha256(model.read_bytes()).hexdigest()
+    assert files["verifier"]["weights_digest"] == meta["weights_digest"]
     # a bad model path is refused before anything is written
     proc = run_cli(*common[:-2], "--init", "fresh:1@1", "--guard-opt", "selector=verifier",
                    "--guard-opt", f"path={model.with_suffix('.card.json')}", "--out", str(tmp_path / "bad.run"))

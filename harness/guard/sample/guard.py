@@ -3,8 +3,9 @@
 With `selector=first` it executes the delivered chunk (the identity verifier: a guarded arm equal in actions and
 outcomes to the unguarded one, whatever the proposals); `random` is the equal-budget control; `expert` is the
 privileged ceiling (the candidate closest to the scripted expert's plan from this state); `verifier` is the learned
-selector. Each query's decision record holds the candidates' spread, the index chosen and, where the expert labels
-(selector `expert` or `label=expert`), each candidate's distance to the expert's chunk.
+selector. Each query's decision record holds the candidates' spread, the index chosen, the selector's scores of
+the candidates where it has them (the verifier's) and, where the expert labels (selector `expert` or
+`label=expert`), each candidate's distance to the expert's chunk.
 """
 
 from __future__ import annotations
@@ -71,6 +72,11 @@ class SampleGuard(Guard):
             entry.check(SelectorOptions(path=params.path))
 
     @classmethod
+    def input_files(cls, params: SampleParams, calibration: str | None) -> dict[str, dict[str, Any]]:
+        entry = SELECTORS[params.selector]
+        return {} if entry.files is None else entry.files(SelectorOptions(path=params.path))
+
+    @classmethod
     def record_label(cls, params: SampleParams) -> str:
         label = f"{cls.name}:{params.selector}:k{params.k}:{params.proposal}"
         if params.proposal != "policy":
@@ -135,6 +141,9 @@ class SampleGuard(Guard):
                              f"{len(candidates)})")
         chosen = int(chosen)
         decision["chosen"] = chosen
+        scores = getattr(self.selector, "last_scores", None)
+        if scores is not None:
+            decision["scores"] = [round(float(x), 4) for x in scores]
         if distances is not None:
             decision["distances"] = [round(float(d), 5) for d in distances]
             decision["action_error"] = round(float(distances[chosen]), 5)

@@ -20,11 +20,16 @@ suite, task, scene, step), so a selector's random choice is the same in every ru
 guard's `Observation` (its `privileged` view is None unless the selector is privileged). `choose` returns an index
 in [0, K).
 
-Selectors are made by name from `SELECTORS`: name -> `SelectorEntry(make, privileged, check)`. `make(options)`
-builds one per worker; `check(options)`, when given, runs in the parent before anything is written and raises
-`UsageError` naming the fix. The learned verifier (`selector=verifier`) lives in `harness.guard.sample.verifier`,
-which provides `make_selector(options) -> Selector` and `check_options(options) -> None`; it is imported only when
-that selector is asked for, so this module does not depend on it.
+A selector may also hold `last_scores` (K,), its scores of the query's candidates; the guard's decision record
+then shows them, so a reader sees why a candidate was chosen.
+
+Selectors are made by name from `SELECTORS`: name -> `SelectorEntry(make, privileged, check, files)`.
+`make(options)` builds one per worker; `check(options)`, when given, runs in the parent before anything is written
+and raises `UsageError` naming the fix; `files(options)`, when given, names the files the selector reads with their
+sha256 (the run's manifest lists them under `guard.files`). The learned verifier (`selector=verifier`) lives in
+`harness.guard.sample.verifier`, which provides `make_selector(options) -> Selector`, `check_options(options) ->
+None` and `input_files(options)`; it is imported only when that selector is asked for, so this module does not
+depend on it.
 """
 
 from __future__ import annotations
@@ -71,6 +76,7 @@ class SelectorEntry:
     make: Callable[[SelectorOptions], Selector]
     privileged: bool
     check: Callable[[SelectorOptions], None] | None = None
+    files: Callable[[SelectorOptions], dict[str, dict[str, Any]]] | None = None
 
 
 class FirstSelector:
@@ -135,6 +141,10 @@ def _verifier_check(options: SelectorOptions) -> None:
     _verifier().check_options(options)
 
 
+def _verifier_files(options: SelectorOptions) -> dict[str, dict[str, Any]]:
+    return _verifier().input_files(options)
+
+
 def _verifier() -> Any:
     try:
         return importlib.import_module(VERIFIER_MODULE)
@@ -149,5 +159,5 @@ SELECTORS: dict[str, SelectorEntry] = {
     "first": SelectorEntry(lambda options: FirstSelector(), privileged=False),
     "random": SelectorEntry(lambda options: RandomSelector(), privileged=False),
     "expert": SelectorEntry(lambda options: ExpertSelector(options.expert), privileged=True),
-    "verifier": SelectorEntry(_verifier_make, privileged=False, check=_verifier_check),
+    "verifier": SelectorEntry(_verifier_make, privileged=False, check=_verifier_check, files=_verifier_files),
 }

@@ -17,6 +17,7 @@ import numpy as np
 from harness.backbone import CAMERAS
 from harness.errors import UsageError
 from harness.guard.sample.selectors import QueryContext, SelectorOptions
+from harness.guard.sample.verifier_data import file_sha256
 from harness.guard.sample.verifier_model import Verifier, load_verifier
 
 
@@ -48,6 +49,13 @@ class VerifierSelector:
 
 def check_options(options: SelectorOptions) -> None:
     _load(options)
+
+
+def input_files(options: SelectorOptions) -> dict[str, dict[str, Any]]:
+    """The model file, by sha256 and the weights digest it declares (for the run's manifest)."""
+    model = _load(options)
+    return {"verifier": {"path": options.path, "sha256": file_sha256(options.path),
+                         "weights_digest": model.meta.get("weights_digest")}}
 
 
 def make_selector(options: SelectorOptions) -> VerifierSelector:

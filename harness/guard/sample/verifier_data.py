@@ -54,7 +54,7 @@ def dump_sources(data: list[str], records: list[str] | None = None) -> list[Dump
     return out
 
 
-def _sha256(path: Path) -> str:
+def file_sha256(path: str | Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
@@ -90,7 +90,7 @@ def read_queries(sources: list[DumpSource]) -> tuple[Queries, dict[str, Any], st
     episodes = []
     for src in sources:
         for ep in read_episodes(src.folder, list(src.records)):
-            ep["sha256"] = _sha256(src.folder / ep["file"])
+            ep["sha256"] = file_sha256(src.folder / ep["file"])
             episodes.append(ep)
     episodes.sort(key=lambda e: e["sha256"])
     seen = Counter(e["sha256"] for e in episodes)
