@@ -64,6 +64,9 @@ def test_list_shows_reachability_for_the_chosen_backbone():
     for name in ("action", "action-noise", "sim-objects", "sim-joints"):
         assert rows[name].endswith("; reaches scripted]"), rows[name]
     assert "[reads sim]" in rows["scripted"]
+    # a guard privileged only with some parameters says which; one that never is says nothing
+    assert rows["sample"].endswith("[privileged with selector=expert or label=expert]"), rows["sample"]
+    assert "privileged" not in rows["identity"]
     wrist = run_cli("list", *PLUGIN, "--backbone", "wrist-only")
     rows = {line.split()[0]: line for line in wrist.stdout.splitlines() if line.startswith("  ")}
     assert rows["sim-light"].endswith("reaches wrist-only]") and rows["obs-noise"].endswith("does not reach wrist-only]")

@@ -57,6 +57,8 @@ def main(args: argparse.Namespace) -> int:
                 extra += f" [{note}]" if note else ""
             elif kind == "guard" and cls.privileged:
                 extra = " [privileged]"
+            elif kind == "guard" and cls.privileged_when:
+                extra = f" [privileged with {cls.privileged_when}]"
             print(f"  {e.name:<28} {cls.version:<6} {str(e.origin):<24} {cls.summary}{extra}")
             if args.params and getattr(cls, "Params", None) is not None:
                 table = cls.severities if kind == "stressor" else {}

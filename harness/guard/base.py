@@ -38,6 +38,9 @@ class Guard(abc.ABC):
     Params: ClassVar[type] = NoParams
     # True when the guard reads simulator state a real robot lacks (a snapshot used as a model); records say so.
     privileged: ClassVar[bool] = False
+    # When only some parameters make it privileged (`declares_privileged`), which, in words ("selector=expert"):
+    # `rcrm-harness list` shows it, so a reader knows before running.
+    privileged_when: ClassVar[str] = ""
     # Cameras the guard reads at queries besides the backbone's (a verifier that looks at both); the worker renders
     # them for the guarded arm. An instance may set it in `load()` when it depends on the parameters.
     cameras: tuple[str, ...] = ()

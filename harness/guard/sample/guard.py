@@ -53,8 +53,8 @@ def _uses_expert(params: SampleParams) -> bool:
 class SampleGuard(Guard):
     name = "sample"
     version = "1.0"
-    summary = ("sample K candidate chunks (policy samples or perturbations), execute the one a selector picks "
-               "(privileged with selector=expert or label=expert)")
+    summary = "sample K candidate chunks (policy samples or perturbations), execute the one a selector picks"
+    privileged_when = "selector=expert or label=expert"
     Params = SampleParams
 
     @classmethod
