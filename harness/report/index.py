@@ -32,7 +32,7 @@ td.inconclusive { background: #fff8e1 !important; font-weight: 600; }
 td.error { color: #b00020; }
 span.privileged { color: #b35900; font-weight: 600; }
 td.num { text-align: right; white-space: nowrap; }
-td.run, td.rate { white-space: nowrap; }
+td.run, td.rate, td.stress, td.nowrap { white-space: nowrap; }
 code { background: #f4f4f4; padding: 0 .2em; font-size: .92em; }
 """
 
@@ -51,6 +51,7 @@ class IndexRow:
     unguarded: str = "-"
     guarded: str = "-"
     difference: str = "-"
+    interval_method: str = ""
     verdict: str | None = None  # shown / regression / inconclusive, on the clean condition only
     verdict_line: str = ""
     report: str | None = None  # href of report.html, relative to the index page
@@ -98,8 +99,8 @@ def run_rows(run: RunData, name: str, href_base: Path, shown_dir: str) -> list[I
         elif p.get("interval"):
             shown = p["interval"]
             row.pairs = str(p["pairs"])
-            row.difference = (f"{pp(p['difference'])} {interval(*shown['interval'], signed=True)} "
-                              f"({shown['method']})")
+            row.difference = f"{pp(p['difference'])} {interval(*shown['interval'], signed=True)}"
+            row.interval_method = shown["method"]
             ni = p.get("non_inferiority")
             if stress_id == CLEAN and ni:
                 row.verdict, row.verdict_line = ni["verdict"], verdict_line(ni)
@@ -149,10 +150,12 @@ def render_index(rows: list[IndexRow], root_label: str, margin: float = DEFAULT_
         else:
             report = f"<code>rcrm-harness report {e(r.run_dir)}</code>"
         notes = "".join(f"<br><small>{e(n)}</small>" for n in r.notes)
+        method = f"<br><small>{e(r.interval_method)}</small>" if r.interval_method else ""
+        diff_class = ' class="nowrap"' if r.interval_method else ""  # a number stays on one line, a reason wraps
         body.append(f'<tr><td class="run">{e(r.run)}{notes}</td><td>{e(r.suite)}</td><td>{backbone}</td>'
-                    f"<td>{e(condition)}</td><td>{e(r.guard)}</td><td class=\"num\">{e(r.pairs)}</td>"
+                    f'<td class="stress">{e(condition)}</td><td>{e(r.guard)}</td><td class="num">{e(r.pairs)}</td>'
                     f'<td class="rate">{e(r.unguarded)}</td><td class="rate">{e(r.guarded)}</td>'
-                    f"<td>{e(r.difference)}</td>"
+                    f"<td{diff_class}>{e(r.difference)}{method}</td>"
                     f"{verdict}<td>{report}</td></tr>")
     if not rows:
         body.append(f'<tr><td colspan="{len(HEADERS)}">no run here (no folder with a manifest.json)</td></tr>')
