@@ -1,7 +1,7 @@
 """Tables (markdown) and the robustness figure of a guard campaign (scripts/guard_campaign.sh), from each run's
 summary.json (the statistics) and records.jsonl (guard counts per reviewed chunk).
 
-    python scripts/guard_tables.py results/final [--figure docs/guard-robustness.png]
+    python scripts/guard_tables.py results/final [--figure FIGURE.png]
 """
 
 from __future__ import annotations
@@ -112,7 +112,7 @@ def inits_of(run: Path) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("campaign", type=Path)
-    ap.add_argument("--figure", type=Path)
+    ap.add_argument("--figure", type=Path, metavar="FIGURE.png", help="also write the robustness figure to this path")
     args = ap.parse_args()
     if not args.campaign.is_dir():  # one line, as for any bad input; not a traceback from iterdir()
         ap.exit(2, f"guard_tables: {args.campaign} is not a campaign directory\n")
