@@ -75,12 +75,18 @@ def paired_cells(entry: dict[str, Any]) -> list[str]:
     """unguarded, guarded, difference [interval, method], won / lost, exact McNemar p of one paired condition."""
     arms, p = entry["arms"], entry.get("paired") or {}
     if not p.get("interval"):
-        return [rate_cell(arms.get("unguarded")), rate_cell(arms.get("guarded")), "-", "-", "-"]
+        return [rate_with_errors(arms.get("unguarded")), rate_with_errors(arms.get("guarded")), "-", "-", "-"]
     shown = p["interval"]
     method = "Tango" if shown["method"].startswith("Tango") else "BCa"
-    return [rate_cell(arms["unguarded"]), rate_cell(arms["guarded"]),
+    return [rate_with_errors(arms["unguarded"]), rate_with_errors(arms["guarded"]),
             f"{pp(p['difference'])} {interval(*shown['interval'], signed=True)} {method}",
             f"{p['guarded_only']} / {p['unguarded_only']}", pvalue(p["mcnemar"]["p_two_sided"])]
+
+
+def rate_with_errors(arm: dict[str, Any] | None) -> str:
+    """rate_cell, and how many of its episodes ended in an error (they count as failures)."""
+    errors = (arm or {}).get("errors") or 0
+    return rate_cell(arm) + (f" ({errors} ended in an error)" if errors else "")
 
 
 def markdown(headers: list[str], rows: list[list[str]], notes: list[str] = ()) -> str:
@@ -154,7 +160,7 @@ def expert_suites(published: Path) -> str:
         for arm_name, arm in entry["arms"].items():
             label = suite if arm_name == "unguarded" else f"{suite} ({arm_name})"
             rows.append([label, backbone_label(run), str(len(run.protocol.get("tasks", []))),
-                         str(len(run.protocol.get("inits", []))), rate_cell(arm)])
+                         str(len(run.protocol.get("inits", []))), rate_with_errors(arm)])
     if not rows:
         rows = [[NO_RUN] + ["-"] * (len(headers) - 1)]
     return markdown(headers, rows, ["From results/published/expert-clean-SUITE (`--stress none --guard off`)."])
@@ -185,7 +191,7 @@ def learned_clean(published: Path) -> str:
         for arm_name, arm in conditions["none"]["arms"].items():
             for task, counts in arm["per_task"].items():
                 rows.append([name, suite_of(run), f"{task} ({counts.get('task_name', '')})", checkpoint_label(run),
-                             arm_name, rate_cell(counts)])
+                             arm_name, rate_with_errors(counts)])
     if not rows:
         rows = [[NO_RUN] + ["-"] * (len(headers) - 1)]
     return markdown(headers, rows)
