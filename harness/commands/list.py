@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 
+from harness.commands.options import add_backbone_options
 from harness.interfaces.params import describe, parse_params, split_assignments
 from harness.interfaces.reach import UNKNOWN, backbone_reads, describe as describe_inputs, reach, stressor_changes
 from harness.interfaces.registry import KINDS, build_registry
@@ -20,10 +21,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plugin", action="append", default=[], metavar="MODULE", help="also load this module")
     p.add_argument("--params", action="store_true",
                    help="show every parameter: its neutral value (severity 0) and what a run uses (default severity), range")
-    p.add_argument("--backbone", default="scripted",
-                   help="say which stressors reach this backbone (default: scripted, the run's default)")
-    p.add_argument("--backbone-opt", action="append", metavar="KEY=VALUE",
-                   help="backbone option, as for run (what it reads may depend on it: a checkpoint's cameras)")
+    add_backbone_options(p, help="say which stressors reach this backbone (default: the run's default; what it "
+                         "reads may depend on its options: a checkpoint's cameras)")
     p.set_defaults(handler=main)
 
 

@@ -48,8 +48,10 @@ def add_episode_options(p: argparse.ArgumentParser, *, init_default: str | None,
         p.add_argument("--init", default=init_default, help=init_help)
 
 
-def add_backbone_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--backbone", default=RunValues.backbone, help=f"backbone name (default: {RunValues.backbone})")
+def add_backbone_options(p: argparse.ArgumentParser, *, required: bool = False, help: str | None = None) -> None:
+    """`--backbone` and `--backbone-opt`, for every command that loads a backbone (`serve` requires one)."""
+    p.add_argument("--backbone", required=required, default=None if required else RunValues.backbone,
+                   help=help or f"backbone name (default: {RunValues.backbone})")
     p.add_argument("--backbone-opt", action="append", default=[], metavar="KEY=VALUE",
                    help="backbone option (repeatable; default: none; `list --params` shows each)")
 

@@ -10,6 +10,7 @@ import argparse
 import os
 from pathlib import Path
 
+from harness.commands.options import add_backbone_options
 from harness.errors import UsageError
 from harness.interfaces.params import parse_params, split_assignments
 from harness.interfaces.registry import build_registry
@@ -18,8 +19,7 @@ from harness.serving.server import Limits
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("serve", help="serve a backbone over OpenPI's websocket protocol", description=__doc__)
-    p.add_argument("--backbone", required=True, help="backbone name (see list); not a privileged one")
-    p.add_argument("--backbone-opt", action="append", metavar="KEY=VALUE", help="backbone option (repeatable)")
+    add_backbone_options(p, required=True, help="backbone name (see list); not a privileged one")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; 0.0.0.0 for other machines)")
     p.add_argument("--port", type=int, default=8000, help="port (default 8000, OpenPI's; 0 = any free port)")
     p.add_argument("--api-key", default=os.environ.get("RCRM_HARNESS_API_KEY", ""),
