@@ -291,7 +291,8 @@ def test_a_hostile_server_costs_one_episode_each_and_the_worker_goes_on(tmp_path
 
 def test_a_server_s_bad_metadata_is_one_line_before_the_run(tmp_path):
     from harness.errors import UsageError
-    from harness.serving.client import BadServerReply, OpenPIParams, RemoteBackbone, connect as open_link
+    from harness.plugins.openpi import OpenPI
+    from harness.serving.client import BadServerReply, OpenPIParams, connect as open_link
 
     bad = {"rcrm_harness": {"protocol": 1, "backbone": "x", "backbone_version": "1",
                             "spec": {"chunk_size": 8, "cameras": ["/etc/passwd"], "privileged": False,
@@ -301,6 +302,6 @@ def test_a_server_s_bad_metadata_is_one_line_before_the_run(tmp_path):
         with pytest.raises(BadServerReply, match=r"sent bad metadata: rcrm_harness.spec.cameras must be among"):
             open_link(OpenPIParams(port=server.port))
         with pytest.raises(UsageError, match=f"openpi: the policy server at ws://127.0.0.1:{server.port}"):
-            RemoteBackbone.check_params(OpenPIParams(port=server.port))
+            OpenPI.check_params(OpenPIParams(port=server.port))  # `--backbone openpi`, the client under its name
     finally:
         server.close()
