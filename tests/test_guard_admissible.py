@@ -73,8 +73,8 @@ def test_every_candidate_the_guard_scores_is_admissible(variant, with_calibratio
     scored: list[np.ndarray] = []
     original = guard._candidate
 
-    def spy(name, chunk, proprio, key, queries):
-        cand = original(name, chunk, proprio, key, queries)
+    def spy(kind, name, chunk, proprio, key, queries):
+        cand = original(kind, name, chunk, proprio, key, queries)
         scored.append(cand.ev.chunk)
         return cand
 
