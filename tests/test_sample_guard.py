@@ -249,3 +249,27 @@ def test_a_latent_from_the_prior_is_refused_for_a_policy_without_one(tmp_path):
                    "--backbone-opt", f"path={folder}", "--backbone-opt", "latent=prior", "--out", str(tmp_path / "r"))
     assert proc.returncode == 2 and "latent=prior: a diffusion policy has no ACT latent" in proc.stderr
     assert not (tmp_path / "r").exists()
+
+
+def test_a_guard_remeasured_on_reused_unguarded_records_describes_itself(tmp_path):
+    """A privileged ceiling's unguarded arm seeds a random-of-K run: the reused run's manifest must describe the guard
+    that ran its guarded arm (not privileged), and say which guard the seed described."""
+    import subprocess
+    import sys
+
+    src, dst = tmp_path / "ceiling", tmp_path / "random"
+    ceiling = opts(k=3, proposal="perturb", selector="expert")
+    assert run_cli(*short(src, *ceiling, steps=12, backbone="zero")).returncode == 0
+    assert json.loads((src / "manifest.json").read_text())["guard"]["privileged"] is True
+    seed = subprocess.run([sys.executable, str(REPO / "scripts" / "guard_reuse_unguarded.py"), str(src), str(dst),
+                           "k=3", "proposal=perturb", "selector=random"], capture_output=True, text=True)
+    assert seed.returncode == 0, seed.stderr
+    proc = run_cli(*short(dst, *opts(k=3, proposal="perturb", selector="random"), steps=12, backbone="zero"),
+                   "--require-unprivileged", "--resume")
+    assert proc.returncode == 0, proc.stderr
+    manifest = json.loads((dst / "manifest.json").read_text())
+    assert manifest["guard"]["privileged"] is False and manifest["guard"]["options"]["selector"] == "random"
+    assert manifest["resumptions"][-1]["guard_before"]["privileged"] is True
+    reused, remeasured = arms(src)["unguarded"], arms(dst)
+    assert [r.actions_digest for r in remeasured["unguarded"]] == [r.actions_digest for r in reused]
+    assert len(remeasured["guarded"]) == 1 and remeasured["guarded"][0].privileged is False

@@ -117,10 +117,17 @@ def note_resumption(manifest_path: Path, current: dict[str, Any], episodes: int)
         doc = json.loads(manifest_path.read_text())
     except (OSError, json.JSONDecodeError):
         return  # prepare_run_dir has read it; a file gone meanwhile loses only this note
-    doc.setdefault("resumptions", []).append({
+    note = {
         "at": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"), "git": current.get("git"),
         "command": current.get("command"), "episodes": episodes,
-    })
+    }
+    # The guard that runs the added episodes describes the run (its privileged flag, its files' digests): a guarded
+    # arm re-measured against reused unguarded records (scripts/guard_reuse_unguarded.py) starts from the manifest
+    # of a run with other guard options, whose description would otherwise stay.
+    if "guard" in current and doc.get("guard") != current["guard"]:
+        note["guard_before"] = doc.get("guard")
+        doc["guard"] = current["guard"]
+    doc.setdefault("resumptions", []).append(note)
     write_json_atomic(manifest_path, doc)
 
 
