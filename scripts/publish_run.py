@@ -39,9 +39,31 @@ def fail(message: str) -> None:
     raise SystemExit(2)
 
 
-def command_line(manifest: dict[str, Any], name: str) -> str:
-    """The run's own argv with its --out pointed at runs/NAME (same basename, so the same run id)."""
-    argv = list(manifest.get("command") or [])
+def reproduction(manifest: dict[str, Any], name: str) -> str:
+    """COMMAND's text: the run's own command, or, for a guarded arm re-measured on reused unguarded records
+    (scripts/guard_reuse_unguarded.py), the three steps that rebuild it: the run it reused, the seeding, and the
+    resumption that ran the guarded arm."""
+    source = manifest.get("reused_unguarded_from")
+    if not source:
+        return command_line(manifest.get("command"), name)
+    resumed = [r for r in manifest.get("resumptions") or [] if r.get("command")]
+    if not resumed:
+        fail("the run reused unguarded records but its manifest names no resumption that ran the guarded arm")
+    source_name = Path(str(source)).name
+    opts = " ".join(_quote(f"{k}={v}") for k, v in (manifest["protocol"].get("guard_opts") or {}).items())
+    return "\n".join([
+        "# 1. the run whose unguarded arm this one reuses (its own command)",
+        command_line(manifest.get("command"), source_name),
+        "# 2. its unguarded records seed this run",
+        f".venv/bin/python scripts/guard_reuse_unguarded.py runs/{source_name} runs/{name} {opts}",
+        "# 3. the guarded arm, run by resuming",
+        command_line(resumed[-1]["command"], name),
+    ])
+
+
+def command_line(argv: list[str] | None, name: str) -> str:
+    """A run's argv with its --out pointed at runs/NAME (same basename, so the same run id)."""
+    argv = list(argv or [])
     if not argv:
         fail("the manifest holds no command")
     out: list[str] = [".venv/bin/rcrm-harness"]
@@ -134,7 +156,7 @@ def main() -> int:
         if comparable(again.summary) != comparable(written):
             shutil.rmtree(staging)
             fail("the trimmed records give other statistics than summary.json; publish with a larger --max-mb")
-    (staging / "COMMAND").write_text(command_line(run.manifest, args.name) + "\n")
+    (staging / "COMMAND").write_text(reproduction(run.manifest, args.name) + "\n")
     write_json_atomic(staging / "PUBLISHED.json", {"name": args.name, "records": how,
                                                   "records_bytes": len(packed), "episodes": len(run.records)})
     shutil.rmtree(dest, ignore_errors=True)

@@ -273,3 +273,12 @@ def test_a_guard_remeasured_on_reused_unguarded_records_describes_itself(tmp_pat
     reused, remeasured = arms(src)["unguarded"], arms(dst)
     assert [r.actions_digest for r in remeasured["unguarded"]] == [r.actions_digest for r in reused]
     assert len(remeasured["guarded"]) == 1 and remeasured["guarded"][0].privileged is False
+    # Published, its COMMAND rebuilds it in three steps: the reused run, the seeding, the resumed guarded arm.
+    pub = subprocess.run([sys.executable, str(REPO / "scripts" / "publish_run.py"), str(dst), "random",
+                          "--published", str(tmp_path / "published")], capture_output=True, text=True)
+    assert pub.returncode == 0, pub.stderr
+    steps = [line for line in (tmp_path / "published" / "random" / "COMMAND").read_text().splitlines()
+             if not line.startswith("#")]
+    assert len(steps) == 3 and "selector=expert" in steps[0] and steps[0].endswith("--out runs/ceiling")
+    assert steps[1].endswith("runs/ceiling runs/random k=3 proposal=perturb selector=random")
+    assert "selector=random" in steps[2] and "--resume" in steps[2] and steps[2].endswith("--out runs/random")
