@@ -63,6 +63,19 @@ def test_perturbations_are_keyed_and_their_spread_grows_with_sigma():
     assert spread(a[:1])["pairwise"] == 0.0
 
 
+def test_a_shift_moves_the_whole_chunk_by_one_keyed_offset():
+    base = chunk()
+    a = propose(base, no_requery, kind="shift", k=5, sigma=0.1, samples=1, context=CONTEXT, step=8)
+    np.testing.assert_array_equal(a, propose(base, no_requery, kind="shift", k=5, sigma=0.1, samples=1,
+                                             context=CONTEXT, step=8))
+    np.testing.assert_array_equal(a[0], base)
+    offsets = a[1:, :, :6] - base[None, :, :6]
+    np.testing.assert_allclose(offsets, np.broadcast_to(offsets[:, :1], offsets.shape))  # one offset a chunk
+    assert np.abs(offsets).max() > 0.01 and np.array_equal(a[:, :, 6], np.broadcast_to(base[:, 6], (5, 8)))
+    step_noise = propose(base, no_requery, kind="perturb", k=5, sigma=0.1, samples=1, context=CONTEXT, step=8)
+    assert not np.allclose(step_noise[1:, 0], a[1:, 0])  # its own draws, not the per-step noise's first step
+
+
 def test_mix_perturbs_around_the_policy_samples_with_their_majority_gripper():
     samples = [chunk(0), chunk(1), chunk(2)]
     samples[1][:, 6] = 1.0  # two of three say closed at the early steps where chunk 0 says open
@@ -148,6 +161,34 @@ def test_the_expert_selector_picks_the_planted_expert_chunk(spatial_suite):
         blind.reset("", CONTEXT)
         assert ExpertSelector(blind).choose(ctx, planted, np.random.default_rng(0), obs.replace(privileged=None)) == 0
         assert "privileged" in blind.last_error
+    finally:
+        env.close()
+
+
+def test_the_expert_labels_from_a_grasp_it_did_not_make(spatial_suite):
+    """A policy that grasped the bowl on its own: the labeller's expert, which never closed the hand, must carry on
+    from the grasp (lift, hand closed), not open the hand to grasp again."""
+    from harness.plugins.sample.expert import ExpertLabeller
+    from harness.plugins.scripted.backbone import Scripted, ScriptedParams
+
+    env = spatial_suite.make_env(0)
+    try:
+        env.prepare(cameras=(), every_step=False)
+        env.reset(spatial_suite.init_states(0)[0], 0)
+        driver = Scripted(ScriptedParams(chunk_size=1))  # stands in for a policy: it makes the grasp
+        driver.reset("pick up the black bowl", CONTEXT)
+        for step in range(400):
+            obs = env.observation(step, (), True)
+            if (driver.episode_report() or {}).get("phase") == "lift":
+                break
+            env.step(driver.act(obs)[0], frames=())
+        else:
+            raise AssertionError("the driving expert never reached its lift")
+        labeller = ExpertLabeller()  # fresh: it saw none of the grasp
+        labeller.reset("pick up the black bowl", CONTEXT)
+        label = labeller.label(obs, 8)
+        assert label is not None and (label[:, 6] > 0).all(), label[:, 6]  # the hand stays closed
+        assert labeller.status()["phase"] == "lift"
     finally:
         env.close()
 
@@ -238,6 +279,24 @@ def test_an_act_latent_from_the_prior_is_a_keyed_fresh_sample(act_folder, tmp_pa
     (g,), (u,) = arms(out)["guarded"], arms(out)["unguarded"]
     assert g.actions_digest == u.actions_digest and g.backbone_queries == 3 * u.backbone_queries == 6
     assert g.guard_report["mean_spread"] > 0 and not g.privileged
+
+
+def test_latent_requery_keeps_the_official_chunk_and_samples_only_the_guards_requeries(act_folder):
+    from harness.interfaces.backbone import Observation
+    from tests.lerobot_policies import CONTEXT as LEROBOT_CONTEXT, loaded
+
+    rng = np.random.default_rng(1)
+    obs = Observation(images={c: rng.integers(0, 255, (256, 256, 3), dtype=np.uint8)
+                              for c in ("agentview", "robot0_eye_in_hand")}, proprio=np.zeros(8), robot={}, step=0)
+    zero, prior, requery = loaded(act_folder), loaded(act_folder, latent="prior"), loaded(act_folder, latent="requery")
+    for b in (zero, prior, requery):
+        b.reset("x", LEROBOT_CONTEXT)
+    assert requery.stochastic and requery.describe()["latent"] == "requery"
+    official, own = zero.act(obs), requery.act(obs)
+    np.testing.assert_array_equal(own, official)  # the loop's query: lerobot's zero latent
+    prior.act(obs)
+    np.testing.assert_array_equal(requery.act(obs), prior.act(obs))  # a re-query: the prior's keyed draw
+    assert not np.allclose(requery.act(obs), official)
 
 
 def test_a_latent_from_the_prior_is_refused_for_a_policy_without_one(tmp_path):

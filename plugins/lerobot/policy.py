@@ -72,7 +72,8 @@ class LeRobotParams:
                                      "--policy.temporal_ensemble_coeff; 0.01 in the ACT paper); 0 = the checkpoint's own")
     latent: str = param("zero", choices=LATENT_CHOICES, help="ACT only: zero (lerobot's inference, the default) or "
                         "prior (z ~ N(0, I) from the keyed generator at each computation of a chunk: a stochastic "
-                        "backbone, whose re-queries are fresh samples)")
+                        "backbone, whose re-queries are fresh samples) or requery (the loop's own query keeps the zero "
+                        "latent, as lerobot-eval; only a guard's re-queries draw from the prior)")
     resize: int = param(0, lo=0, hi=256, help="feed frames resized to SIZE x SIZE (area mean, exactly as `rcrm-harness "
                         "demos --resize SIZE` exported them); 0 = the native 256x256")
 
@@ -105,12 +106,13 @@ class LeRobotPolicy(Backbone):
             raise UsageError(f"lerobot {exc}") from None
         plan = folder_plan(params)
         check_device(params.device)
-        if params.latent == "prior":
+        if params.latent != "zero":
             if plan.policy_type != "act":
-                raise UsageError(f"lerobot latent=prior: a {plan.policy_type} policy has no ACT latent; drop the option")
+                raise UsageError(f"lerobot latent={params.latent}: a {plan.policy_type} policy has no ACT latent; "
+                                 "drop the option")
             if params.query == "step" or plan.n_obs_steps > 1 or plan.temporal_ensemble:
-                raise UsageError("lerobot latent=prior: draws a latent per chunk, so it needs chunk queries; drop "
-                                 "query=step / temporal_ensemble")
+                raise UsageError(f"lerobot latent={params.latent}: draws a latent per chunk, so it needs chunk "
+                                 "queries; drop query=step / temporal_ensemble")
 
     @classmethod
     def reads(cls, params: LeRobotParams) -> frozenset[str]:
@@ -156,8 +158,8 @@ class LeRobotPolicy(Backbone):
         # observation twice into its history: there a re-query is answered with the loop's action instead.
         self.stochastic = samples_at_inference(config) and not self.step_mode
         self.latent = None
-        if self.params.latent == "prior":
-            self.latent = PriorLatent(policy.model, config.latent_dim)
+        if self.params.latent != "zero":
+            self.latent = PriorLatent(policy.model, config.latent_dim, zero_first=self.params.latent == "requery")
             self.stochastic = True
         self.max_batch = BATCH_LIMIT if self._batchable(config) and self.latent is None else 1
         param0 = next(policy.parameters(), None)

@@ -32,7 +32,8 @@ class SampleParams:
     k: int = param(4, lo=1, hi=64, help="candidate chunks per query (candidate 0: the delivered chunk)")
     proposal: str = param("perturb", choices=PROPOSALS,
                           help="policy: re-queries (fresh samples of a stochastic backbone); perturb: Gaussian "
-                          "perturbations of the arm axes; mix: `samples` policy chunks, the rest perturbed around "
+                          "perturbations of the arm axes at every step; shift: one Gaussian offset of the arm axes per candidate "
+                          "chunk; mix: `samples` policy chunks, the rest perturbed around "
                           "their mean, gripper by majority vote")
     sigma: float = param(0.1, lo=0.0, hi=2.0, help="std of the perturbation of arm axes 0-5 (actions in [-1, 1])")
     samples: int = param(2, lo=1, hi=64, help="mix: how many of the K candidates are policy chunks")

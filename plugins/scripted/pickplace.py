@@ -102,6 +102,14 @@ class PickPlace(PhaseState):
             self.attempts += 1
             self.hold_offset = None
             self._set("regrasp")
+        if self.phase in ("approach", "descend") and scene.grasping(obj):
+            # Both fingers already on the object although this skill never closed them: another controller (a
+            # policy this expert labels from the states it reaches) made the grasp. Carry on from it rather than
+            # open the hand to grasp again. The expert's own approach and descent keep the hand open, so its own
+            # episodes never meet this.
+            # Straight to lift: the extraction slide starts from a grasp this skill planned, which there is none of.
+            self.hold_offset = eef - scene.body_pos(obj)
+            self._set("lift")
         if self.phase == "regrasp":
             # Open where we are, then lift clear before approaching again.
             if self.clock.time < 2:
