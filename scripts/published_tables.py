@@ -108,13 +108,21 @@ def learned_clean(published: Path) -> str:
     """Every published clean run of a LeRobot policy: per task and arm, success with its Wilson interval."""
     headers = ["run", "suite", "task", "checkpoint", "arm", "success [95% Wilson]"]
     rows = []
+    shown: set[tuple[str, frozenset[str]]] = set()  # an unguarded arm reused by several runs is shown once
     for name, run in published_runs(published):
         if (run.manifest.get("backbone") or {}).get("name") != "lerobot":
             continue
         conditions = run.summary.get("conditions", {})
         if set(conditions) != {"none"}:
             continue
+        sample = (run.manifest.get("guard") or {}).get("name") == "sample"
         for arm_name, arm in conditions["none"]["arms"].items():
+            if sample and arm_name == "guarded":
+                continue  # a selector's arm: the sample-guard tables show it beside its controls
+            pairs = frozenset(r.pair_key for r in run.records if r.arm == arm_name)
+            if arm_name == "unguarded" and pairs and (checkpoint_label(run), pairs) in shown:
+                continue
+            shown.add((checkpoint_label(run), pairs))
             for task, counts in arm["per_task"].items():
                 rows.append([name, suite_of(run), f"{task} ({counts.get('task_name', '')})", checkpoint_label(run),
                              arm_name, rate_with_errors(counts)])

@@ -52,6 +52,17 @@ def k_of(run: RunData) -> int:
     return int(guard_opts(run).get("k", 4))
 
 
+def proposal_of(run: RunData) -> str:
+    """The proposal as the run's options give it: `perturb sigma 0.1`, `shift sigma 0.05`, `policy (latent=requery)`."""
+    opts = guard_opts(run)
+    kind = opts.get("proposal", "perturb")
+    latent = ((run.manifest.get("backbone") or {}).get("options") or {}).get("latent")
+    if kind == "policy":
+        return f"policy (latent={latent})" if latent else "policy"
+    text = f"{kind} sigma {opts.get('sigma', '0.1')}"
+    return f"{text}, {opts.get('samples', '2')} policy samples" if kind == "mix" else text
+
+
 def policy_of(run: RunData) -> str:
     return f"{(run.manifest.get('backbone') or {}).get('name')} {checkpoint_label(run)}"
 
@@ -113,7 +124,8 @@ def mean(values: list[float], digits: int = 3) -> str:
 
 def sample_ceiling(published: Path) -> str:
     """The privileged ceiling (the candidate nearest the scripted expert's chunk) against K, per policy and task."""
-    headers = ["policy", "task", "K", "pairs", "ceiling success [95% Wilson] (privileged)", "unguarded, same pairs",
+    headers = ["policy", "task", "proposal", "K", "pairs", "ceiling success [95% Wilson] (privileged)",
+               "unguarded, same pairs",
                "won / lost", "exact McNemar p", "mean action error", "mean spread", "expert could not plan"]
     runs = sample_runs(published)
     alone = unguarded_outcomes(runs)
@@ -131,17 +143,18 @@ def sample_ceiling(published: Path) -> str:
             ds = [d for r in recs for d in ((r.guard_report or {}).get("decisions") or [])]
             errors = [d["action_error"] for d in ds if "action_error" in d]
             unplanned = sum(1 for d in ds if "expert" in d)
-            rows.append(((policy, task, k_of(run)), [
-                policy, str(task), str(k_of(run)), inits_label(recs), wilson_cell([r.success for r in recs]),
+            rows.append(((policy, task, k_of(run), proposal_of(run)), [
+                policy, str(task), proposal_of(run), str(k_of(run)), inits_label(recs),
+                wilson_cell([r.success for r in recs]),
                 wilson_cell([u for _g, u in pairs]), f"{won} / {lost}" if pairs else "-",
                 pvalue(mcnemar_exact(won, lost).p_two_sided) if pairs else "-", mean(errors),
                 mean([d["spread"]["pairwise"] for d in ds]), f"{unplanned} of {len(ds)} queries"]))
             if (policy, task) not in seen_unguarded:
                 seen_unguarded.add((policy, task))
                 base = [s for (p, key), s in alone.items() if p == policy and f"|t{task}|" in key]
-                rows.append(((policy, task, 1), [
-                    policy, str(task), "1", f"{len(base)} (the unguarded arm)", wilson_cell(base), "-", "-", "-",
-                    "-", "0", "-"]))
+                rows.append(((policy, task, 1, ""), [
+                    policy, str(task), "-", "1", f"{len(base)} (the unguarded arm)", wilson_cell(base), "-", "-",
+                    "-", "-", "0", "-"]))
     if not rows:
         return markdown(headers, [[NO_RUN] + ["-"] * (len(headers) - 1)])
     body = [r for _key, r in sorted(rows, key=lambda kr: kr[0])]
@@ -231,7 +244,8 @@ def verifier_card(published: Path) -> str:
 
 def verifier_paired(published: Path) -> str:
     """Per policy, task and set of pairs: the policy alone, then each selector on the same pairs against it."""
-    headers = ["policy", "task", "pairs", "arm", "K", "success [95% Wilson]", "- unguarded [95%]", "won / lost",
+    headers = ["policy", "task", "pairs", "arm", "proposal", "K", "success [95% Wilson]", "- unguarded [95%]",
+               "won / lost",
                "exact McNemar p", "share of the ceiling's gain", "backbone calls / episode", "s / episode",
                "clean gate"]
     groups: dict[tuple[str, str, str], list[tuple[str, RunData]]] = defaultdict(list)
@@ -249,7 +263,7 @@ def verifier_paired(published: Path) -> str:
         entry0 = next(iter(first.summary["conditions"].values()))
         unguarded = entry0["arms"]["unguarded"]
         pairs_label = inits_label([r for r in first.records if r.arm == "unguarded"])
-        rows.append([policy, tasks, pairs_label, "policy alone (unguarded)", "1", rate_with_errors(unguarded),
+        rows.append([policy, tasks, pairs_label, "policy alone (unguarded)", "-", "1", rate_with_errors(unguarded),
                      "-", "-", "-", "-", f"{unguarded['backbone_queries_mean']:.1f}",
                      f"{unguarded['wall_s_mean']:.1f}", "-"])
         ceiling = next((e for _n, r in members if selector_of(r) == "expert"
@@ -264,7 +278,8 @@ def verifier_paired(published: Path) -> str:
                     share = f"{(g['success_rate'] - unguarded['success_rate']) / gain:+.2f}"
                 ni = (entry.get("paired") or {}).get("non_inferiority") or {}
                 gate = ni.get("verdict", "-") if stress_id == "none" else "-"
-                rows.append(["", "", "", f"{selector_label(run)} (`{name}`)", str(k_of(run)), rate_with_errors(g),
+                rows.append(["", "", "", f"{selector_label(run)} (`{name}`)", proposal_of(run), str(k_of(run)),
+                             rate_with_errors(g),
                              diff, won_lost, p, share, f"{g['backbone_queries_mean']:.1f}", f"{g['wall_s_mean']:.1f}",
                              gate])
         if gain is not None:

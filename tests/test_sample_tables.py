@@ -71,6 +71,7 @@ def test_ceiling_table_counts_the_pairs_and_says_privileged(tmp_path):
     text = tables().sample_ceiling(root)
     k8 = row(text, "| 8 |")
     assert "7/10 = 70.0%" in k8 and "4/10 = 40.0%" in k8 and "3 / 0" in k8 and "(privileged)" in text
+    assert "| perturb sigma 0.1 |" in k8
     assert "| 0.250 |" in k8  # exact McNemar two-sided p of 3 / 0 discordant pairs
     assert "| 0.100 |" in k8  # the action error: the chosen (nearest) candidate's distance
     k1 = row(text, "| 1 |", "the unguarded arm")
