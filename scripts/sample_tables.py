@@ -274,7 +274,9 @@ def verifier_paired(published: Path) -> str:
                 g = entry["arms"]["guarded"]
                 _u, _g, diff, won_lost, p = paired_cells(entry)
                 share = "-"
-                if gain and selector_of(run) != "expert":
+                if gain is not None and gain <= 0 and selector_of(run) != "expert":
+                    share = "- (no gain to share)"  # a ratio to a loss would read as progress
+                elif gain and selector_of(run) != "expert":
                     share = f"{(g['success_rate'] - unguarded['success_rate']) / gain:+.2f}"
                 ni = (entry.get("paired") or {}).get("non_inferiority") or {}
                 gate = ni.get("verdict", "-") if stress_id == "none" else "-"
@@ -283,8 +285,9 @@ def verifier_paired(published: Path) -> str:
                              diff, won_lost, p, share, f"{g['backbone_queries_mean']:.1f}", f"{g['wall_s_mean']:.1f}",
                              gate])
         if gain is not None:
-            notes.append(f"{policy}, task {tasks}: the privileged ceiling's gain over the policy alone is "
-                         f"{100 * gain:+.1f} points; a selector's share is its gain divided by that.")
+            notes.append(f"{policy}, task {tasks}, {pairs_label}: the privileged ceiling's gain over the policy "
+                         f"alone is {100 * gain:+.1f} points; a selector's share is its gain divided by that "
+                         "(none where the ceiling gains nothing).")
     if not rows:
         return markdown(headers, [[NO_RUN] + ["-"] * (len(headers) - 1)])
     return markdown(headers, rows, notes + [

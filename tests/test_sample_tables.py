@@ -90,6 +90,8 @@ def test_paired_table_gives_each_selector_against_the_same_unguarded_pairs(tmp_p
     assert "+0.00" in row(text, "random of K") and "(privileged)" not in row(text, "random of K")
     assert "3 / 0" in row(text, "privileged ceiling) (")
     assert "+30.0 points" in text
+    below = tables().verifier_paired(published(tmp_path / "below", RANDOM[:4] + [False] * 6, VERIFIER, RANDOM))
+    assert "no gain to share" in row(below, "learned verifier")  # a ceiling under the policy: no share
 
 
 def test_a_changed_outcome_or_a_privileged_control_shows(tmp_path):
