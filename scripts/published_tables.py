@@ -84,6 +84,25 @@ def scripted_action_families(published: Path) -> str:
     return markdown(headers, rows, notes)
 
 
+def learned_action_families(published: Path) -> str:
+    """RCRM-Guard on a learned policy under a stress family: every published paired run of a LeRobot policy under
+    stress (the sample guard's runs are in its own tables)."""
+    headers = ["stress", "policy", "pairs", *PAIRED_HEADERS]
+    rows = []
+    for name, run in published_runs(published):
+        guard = (run.manifest.get("guard") or {}).get("name")
+        if (run.manifest.get("backbone") or {}).get("name") != "lerobot" or guard in (None, "sample"):
+            continue
+        for stress_id, e in run.summary["conditions"].items():
+            if stress_id != "none":
+                rows.append([f"`{stress_id}` (`{name}`)", checkpoint_label(run),
+                             str((e.get("paired") or {}).get("pairs", "-")), *paired_cells(e)])
+    if not rows:
+        rows = [[NO_RUN] + ["-"] * (len(headers) - 1)]
+    return markdown(headers, rows, [f"Each run's command is in its COMMAND; the guard is calibrated on fresh "
+                                    f"placements of the same checkpoint. {SOURCE_NOTE}"])
+
+
 def expert_suites(published: Path) -> str:
     """The scripted expert on the clean condition of each suite (one published run a suite)."""
     headers = ["suite", "backbone", "tasks", "init states a task", "success [95% Wilson]"]
@@ -108,7 +127,10 @@ def learned_clean(published: Path) -> str:
     """Every published clean run of a LeRobot policy: per task and arm, success with its Wilson interval."""
     headers = ["run", "suite", "task", "checkpoint", "arm", "success [95% Wilson]"]
     rows = []
-    shown: set[tuple[str, frozenset[str]]] = set()  # an unguarded arm reused by several runs is shown once
+    # An unguarded arm reused by several runs, or one whose pairs another shown arm holds, is shown once.
+    arms_of = [(checkpoint_label(run), frozenset(r.pair_key for r in run.records if r.arm == "unguarded"))
+               for _name, run in published_runs(published)]
+    shown: set[tuple[str, frozenset[str]]] = set()
     for name, run in published_runs(published):
         if (run.manifest.get("backbone") or {}).get("name") != "lerobot":
             continue
@@ -120,7 +142,8 @@ def learned_clean(published: Path) -> str:
             if sample and arm_name == "guarded":
                 continue  # a selector's arm: the sample-guard tables show it beside its controls
             pairs = frozenset(r.pair_key for r in run.records if r.arm == arm_name)
-            if arm_name == "unguarded" and pairs and (checkpoint_label(run), pairs) in shown:
+            if arm_name == "unguarded" and pairs and ((checkpoint_label(run), pairs) in shown or any(
+                    c == checkpoint_label(run) and pairs < other for c, other in arms_of)):
                 continue
             shown.add((checkpoint_label(run), pairs))
             for task, counts in arm["per_task"].items():
@@ -150,6 +173,7 @@ TABLES: dict[str, Callable[[Path], str]] = {
     "readme-main-job": readme_main_job,
     "scripted-action-families": scripted_action_families,
     "expert-suites": expert_suites,
+    "learned-action-families": learned_action_families,
     "learned-clean": learned_clean,
     "published-runs": published_index,
     **sample_tables.TABLES,

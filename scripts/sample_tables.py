@@ -207,11 +207,18 @@ def verifier_card(published: Path) -> str:
     """The model card of each learned verifier a published run used (its verifier.card.json, published beside it)."""
     headers = ["run", "measure", "held out", "train"]
     rows: list[list[str]] = []
+    users: dict[str, list[str]] = defaultdict(list)  # weights digest -> the runs that used that model
+    cards: dict[str, dict[str, Any]] = {}
     for name, run in sample_runs(published):
         path = run.directory / CARD
         if selector_of(run) != "verifier" or not path.exists():
             continue
         meta = json.loads(path.read_text())
+        key = str(meta.get("weights_digest") or name)
+        users[key].append(f"`{name}`")
+        cards.setdefault(key, meta)
+    for key, meta in cards.items():
+        name = ", ".join(users[key])
         card, data = meta["card"], meta["card"].get("data", {})
         te, tr = card["heldout"], card["train"]
         d, v = te["distance_to_expert"], te["value"]
@@ -220,7 +227,7 @@ def verifier_card(published: Path) -> str:
             return "-" if x is None else f"{x:.{nd}f}"
 
         rows += [
-            [f"`{name}`", "ReST rounds / data sha256", f"{meta['rounds']} / {meta['data_digest'][:12]}", ""],
+            [name, "ReST rounds / data sha256", f"{meta['rounds']} / {meta['data_digest'][:12]}", ""],
             ["", "episodes / queries", f"{te['episodes']} / {te['queries']}", f"{tr['episodes']} / {tr['queries']}"],
             ["", "dump queries kept (without frames or label)",
              f"{data.get('queries_kept', '-')} of {data.get('queries', '-')}", ""],

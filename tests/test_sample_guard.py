@@ -189,6 +189,11 @@ def test_the_expert_labels_from_a_grasp_it_did_not_make(spatial_suite):
         label = labeller.label(obs, 8)
         assert label is not None and (label[:, 6] > 0).all(), label[:, 6]  # the hand stays closed
         assert labeller.status()["phase"] == "lift"
+        # The expert's own episodes keep their behaviour (their published records): a plain expert from the same
+        # state, which did not make the grasp either, still opens the hand to make its own.
+        own = Scripted(ScriptedParams(chunk_size=1))
+        own.reset("pick up the black bowl", CONTEXT)
+        assert (own.plan(obs, 8)[:, 6] < 0).all()
     finally:
         env.close()
 

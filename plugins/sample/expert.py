@@ -21,6 +21,7 @@ class ExpertLabeller:
         from harness.plugins.scripted.backbone import Scripted, ScriptedParams
 
         self.expert = Scripted(ScriptedParams(chunk_size=1))
+        self.expert.adopt_grasps = True  # the policy, not this expert, makes the grasps it labels
         self._seen_step: int | None = None
         self._label: tuple[int, int, np.ndarray | None] | None = None
         self.last_error: str | None = None

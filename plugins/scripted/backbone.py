@@ -48,6 +48,9 @@ class Scripted(Backbone):
         self._goal: Subgoal | None = None
         self._done: list[Subgoal] = []
         self.last_status: Status | None = None
+        # A labeller of another controller's states sets this (harness.plugins.sample.expert): its pick skills then
+        # carry on from grasps they did not make. Never an option: the expert's own episodes keep their behaviour.
+        self.adopt_grasps = False
 
     def spec(self) -> BackboneSpec:
         return BackboneSpec(chunk_size=self.params.chunk_size, cameras=(), privileged=True, proprio=False)
@@ -93,7 +96,8 @@ class Scripted(Backbone):
         else:
             skill = self._skills.get(goal)
             if skill is None:
-                skill = self._skills[goal] = skill_for(goal, scene, goals, pace=self.params.chunk_size / REFERENCE_CHUNK)
+                skill = self._skills[goal] = skill_for(goal, scene, goals, pace=self.params.chunk_size / REFERENCE_CHUNK,
+                                                       adopt_grasps=self.adopt_grasps)
             target, self.last_status = skill.target(scene)
         return chunk(
             scene.eef_pos(), scene.eef_vel(), scene.eef_mat(), scene.eef_angvel(), target, n

@@ -43,6 +43,10 @@ class PickPlace(PhaseState):
     grasp: Grasp | None = None
     hold_offset: np.ndarray | None = None
     spot: np.ndarray | None = None  # where in a shared region the object goes, chosen once
+    # Carry on from a grasp this skill did not make (the expert labelling another controller's states). Off for the
+    # expert's own episodes, whose records stay what they were: there a grasp it did not command is a stressor's
+    # doing (a flipped gripper command closing on the object), which the skill has always handled its own way.
+    adopt_grasps: bool = False
 
     # -- helpers ---------------------------------------------------------------------------------------------------
     def _set(self, phase: str) -> None:
@@ -102,12 +106,11 @@ class PickPlace(PhaseState):
             self.attempts += 1
             self.hold_offset = None
             self._set("regrasp")
-        if self.phase in ("approach", "descend") and scene.grasping(obj):
+        if self.adopt_grasps and self.phase in ("approach", "descend") and scene.grasping(obj):
             # Both fingers already on the object although this skill never closed them: another controller (a
             # policy this expert labels from the states it reaches) made the grasp. Carry on from it rather than
-            # open the hand to grasp again. The expert's own approach and descent keep the hand open, so its own
-            # episodes never meet this.
-            # Straight to lift: the extraction slide starts from a grasp this skill planned, which there is none of.
+            # open the hand to grasp again. Straight to lift: the extraction slide starts from a grasp this skill
+            # planned, which there is none of.
             self.hold_offset = eef - scene.body_pos(obj)
             self._set("lift")
         if self.phase == "regrasp":

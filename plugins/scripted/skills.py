@@ -21,10 +21,12 @@ class Skill(Protocol):
     def target(self, scene: Scene) -> tuple[Target, Status]: ...
 
 
-def skill_for(goal: Subgoal, scene: Scene, goals: Sequence[Subgoal] = (), pace: float = 1.0) -> Skill:
+def skill_for(goal: Subgoal, scene: Scene, goals: Sequence[Subgoal] = (), pace: float = 1.0,
+              adopt_grasps: bool = False) -> Skill:
     """A fresh skill for `goal`, one of the task's `goals`. Open/close pick the skill by the joint behind the argument
     (a slide is a drawer, a hinge a door); turnon/turnoff are knobs. `pace` is the share of an 8-step chunk that one
-    query executes (chunk size / 8): the skills' phase timers advance by it, so they measure steps, not queries."""
+    query executes (chunk size / 8): the skills' phase timers advance by it, so they measure steps, not queries.
+    `adopt_grasps`: a pick skill carries on from a grasp it did not make (for a labeller of another controller)."""
     if goal.is_place:
         if goal.predicate == "in" and goal.target is not None and _behind_a_door(scene, goal.target):
             raise NotImplementedError(
@@ -32,7 +34,7 @@ def skill_for(goal: Subgoal, scene: Scene, goals: Sequence[Subgoal] = (), pace: 
                 "down and cannot lower an object into it)"
             )
         sharing = tuple(g.obj for g in goals if g.predicate == goal.predicate and g.target == goal.target and g != goal)
-        return PickPlace(goal, sharing=sharing, clock=PhaseClock(pace))
+        return PickPlace(goal, sharing=sharing, clock=PhaseClock(pace), adopt_grasps=adopt_grasps)
     if goal.predicate in ("turnon", "turnoff"):
         return Knob(goal, clock=PhaseClock(pace))
     if art.joint(scene, goal.obj).kind == art.HINGE:
