@@ -145,7 +145,8 @@ def learned_clean(published: Path) -> str:
             if arm_name == "unguarded" and pairs and ((checkpoint_label(run), pairs) in shown or any(
                     c == checkpoint_label(run) and pairs < other for c, other in arms_of)):
                 continue
-            shown.add((checkpoint_label(run), pairs))
+            if arm_name == "unguarded":
+                shown.add((checkpoint_label(run), pairs))
             for task, counts in arm["per_task"].items():
                 rows.append([name, suite_of(run), f"{task} ({counts.get('task_name', '')})", checkpoint_label(run),
                              arm_name, rate_with_errors(counts)])

@@ -30,7 +30,7 @@ SELECTOR_LABELS = {
     "first": "first candidate (identity)",
     "random": "random of K (equal-budget control)",
     "verifier": "learned verifier",
-    "expert": "scripted expert (privileged ceiling)",
+    "expert": "nearest the expert's chunk (privileged ceiling)",
 }
 CARD = "verifier.card.json"
 
