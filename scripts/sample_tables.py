@@ -84,8 +84,11 @@ def spans(values: list[int]) -> str:
 
 
 def inits_label(records: list[Any]) -> str:
+    """Where the pairs are: `official 0-19`, and the stress condition unless it is the clean one."""
     sources = {r.init_source for r in records}
-    return f"{'/'.join(sorted(sources))} {spans([r.init_index for r in records])}"
+    stresses = sorted({r.stress_id for r in records} - {"none"})
+    where = f"{'/'.join(sorted(sources))} {spans([r.init_index for r in records])}"
+    return f"{where}, {', '.join(f'`{s}`' for s in stresses)}" if stresses else where
 
 
 def wilson_cell(outcomes: list[bool]) -> str:
@@ -135,25 +138,28 @@ def sample_ceiling(published: Path) -> str:
         if selector_of(run) != "expert":
             continue
         policy = policy_of(run)
-        for task in sorted({r.task_id for r in guarded(run)}):
-            recs = [r for r in guarded(run) if r.task_id == task]
+        for task, stress in sorted({(r.task_id, r.stress_id) for r in guarded(run)}):
+            recs = [r for r in guarded(run) if r.task_id == task and r.stress_id == stress]
             pairs = [(r.success, alone[(policy, r.pair_key)]) for r in recs if (policy, r.pair_key) in alone]
             won = sum(g and not u for g, u in pairs)
             lost = sum(u and not g for g, u in pairs)
             ds = [d for r in recs for d in ((r.guard_report or {}).get("decisions") or [])]
             errors = [d["action_error"] for d in ds if "action_error" in d]
             unplanned = sum(1 for d in ds if "expert" in d)
-            rows.append(((policy, task, k_of(run), proposal_of(run)), [
+            rows.append(((policy, task, recs[0].stress_id, k_of(run), proposal_of(run)), [
                 policy, str(task), proposal_of(run), str(k_of(run)), inits_label(recs),
                 wilson_cell([r.success for r in recs]),
                 wilson_cell([u for _g, u in pairs]), f"{won} / {lost}" if pairs else "-",
                 pvalue(mcnemar_exact(won, lost).p_two_sided) if pairs else "-", mean(errors),
                 mean([d["spread"]["pairwise"] for d in ds]), f"{unplanned} of {len(ds)} queries"]))
-            if (policy, task) not in seen_unguarded:
-                seen_unguarded.add((policy, task))
-                base = [s for (p, key), s in alone.items() if p == policy and f"|t{task}|" in key]
-                rows.append(((policy, task, 1, ""), [
-                    policy, str(task), "-", "1", f"{len(base)} (the unguarded arm)", wilson_cell(base), "-", "-",
+            stress = recs[0].stress_id
+            if (policy, task, stress) not in seen_unguarded:
+                seen_unguarded.add((policy, task, stress))
+                base = [s for (p, key), s in alone.items()
+                        if p == policy and f"|t{task}|" in key and key.endswith(f"|{stress}")]
+                rows.append(((policy, task, stress, 1, ""), [
+                    policy, str(task), "-", "1", f"{len(base)} (the unguarded arm)"
+                    + (f", `{stress}`" if stress != "none" else ""), wilson_cell(base), "-", "-",
                     "-", "-", "0", "-"]))
     if not rows:
         return markdown(headers, [[NO_RUN] + ["-"] * (len(headers) - 1)])

@@ -26,21 +26,24 @@ def tables():
 
 
 def sample_run(directory: Path, selector: str, k: int, guarded: list[bool], *, privileged: bool | None = None,
-               distances: list[float] | None = None) -> Path:
+               distances: list[float] | None = None, stress: str = "none") -> Path:
     """A paired run of `--guard sample` on task 1, init 0-9: UNGUARDED and `guarded` outcomes; with `distances`,
     every guarded episode holds one labelled decision whose candidates lie at those distances, the first chosen."""
     privileged = selector == "expert" if privileged is None else privileged
     records = []
     for init, (u, g) in enumerate(zip(UNGUARDED, guarded)):
-        records.append(episode(1, init, "unguarded", u, run_id=directory.name, guard="sample"))
-        rec = episode(1, init, "guarded", g, run_id=directory.name, guard="sample")
+        records.append(episode(1, init, "unguarded", u, run_id=directory.name, guard="sample", stress_id=stress))
+        rec = episode(1, init, "guarded", g, run_id=directory.name, guard="sample", stress_id=stress)
         decision = {"step": 0, "k": k, "chosen": 0, "spread": {"pairwise": 0.2, "axis_std": [0.0] * 7}}
         if distances is not None:
             decision |= {"action_error": min(distances), "distances": list(distances)}
         report = dict(rec.guard_report or {}) | {"name": "sample", "k": k, "selector": selector,
                                                  "proposal": "perturb", "decisions": [decision]}
         records.append(dataclasses.replace(rec, guard_report=report, privileged=privileged))
-    m = manifest(directory.name, tasks=[1], inits=INITS, guard="sample")
+    family = stress.split("@")[0]
+    m = manifest(directory.name, tasks=[1], inits=INITS, guard="sample", stress=None if stress == "none" else {
+        stress: [{"name": family, "version": "1.0", "channel": "observation", "severity": 3, "params": {},
+                  "origin": "constructed"}]})
     m["protocol"]["guard_opts"] = {"k": str(k), "proposal": "perturb", "selector": selector}
     m["guard"]["options"] = dict(m["protocol"]["guard_opts"])
     m["guard"]["privileged"] = privileged
@@ -120,3 +123,13 @@ def test_verifier_card_reads_the_card_published_beside_the_run(tmp_path):
     text = tables().verifier_card(root)
     assert "0.610" in row(text, "pairwise accuracy") and "0.700" in row(text, "pairwise accuracy")
     assert "380 of 400" in text and "3 / abababababab" in text
+
+
+def test_a_stressed_run_says_its_condition_and_keeps_its_own_unguarded_pairs(tmp_path):
+    root = published(tmp_path, CEILING, VERIFIER, RANDOM)
+    sample_run(root / "ceiling-fog", "expert", 8, [True] * 10, stress="obs-fog@3")
+    text = tables().sample_ceiling(root)
+    fog = row(text, "| 8 |", "`obs-fog@3`")
+    assert "10/10 = 100.0%" in fog and "4/10 = 40.0%" in fog and "6 / 0" in fog
+    assert "4/10" in row(text, "| 1 |", "unguarded arm", "`obs-fog@3`")
+    assert "`obs-fog@3`" in row(tables().verifier_paired(root), "policy alone (unguarded)", "obs-fog")
