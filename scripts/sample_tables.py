@@ -20,6 +20,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
+from harness.plugins.sample.verifier_card import training_data
 from harness.report.blocks import pvalue
 from harness.report.data import RunData
 from harness.report.index import is_privileged
@@ -234,6 +235,7 @@ def verifier_card(published: Path) -> str:
 
         rows += [
             [name, "ReST rounds / data sha256", f"{meta['rounds']} / {meta['data_digest'][:12]}", ""],
+            ["", "trained on", "", training_data(data)],
             ["", "episodes / queries", f"{te['episodes']} / {te['queries']}", f"{tr['episodes']} / {tr['queries']}"],
             ["", "dump queries kept (without frames or label)",
              f"{data.get('queries_kept', '-')} of {data.get('queries', '-')}", ""],

@@ -30,13 +30,16 @@ def _campaign(out: Path, verifier: Path, **env: str) -> subprocess.CompletedProc
 
 def test_the_three_guarded_arms_share_one_unguarded_arm_and_say_which_is_privileged(tmp_path: Path) -> None:
     dump_run, model = tmp_path / "r0.run", tmp_path / "verifier.pt"
-    proc = run_cli(*RUN, "--init", "fresh:2@0", "--workers", "1", "--no-progress", "--only-arm", "guarded",
+    proc = run_cli(*RUN, "--init", "fresh:2@0", "--stress", "action", "--workers", "1", "--no-progress",
+                   "--only-arm", "guarded",
                    "--guard", "sample", "--guard-opt", "k=3", "--guard-opt", "label=expert",
                    "--guard-opt", f"dump={dump_run / 'dump'}", "--out", str(dump_run))
     assert proc.returncode == 0, proc.stderr
     proc = run_cli("verifier", "train", "--data", str(dump_run / "dump"), "--out", str(model), "--epochs", "1",
                    "--heldout", "0.5")
     assert proc.returncode == 0, proc.stderr
+    # the card names the condition the training episodes ran under (from their records)
+    assert "Trained on: conditions action@3; proposals perturb; K 3;" in model.with_suffix(".card.md").read_text()
 
     out = tmp_path / "camp"
     done = _campaign(out, model)

@@ -103,15 +103,16 @@ class EpisodeDump:
 
 def read_episodes(folder: str | Path, records: list[str | Path] = ()) -> list[dict[str, Any]]:
     """Every dumped episode in `folder` (sorted by name) as a dict of its arrays, `meta` parsed, and `success` and
-    `steps` from the first of `records` (records.jsonl files) whose guard report names the file (None if none)."""
+    `steps` from the first of `records` (records.jsonl files) whose guard report names the file (None if none), and
+    `stress`, that record's stress condition (None without a record): the guard that dumps does not know it."""
     from harness.results.records import read_records
 
-    outcomes: dict[str, tuple[bool, int]] = {}
+    outcomes: dict[str, tuple[bool, int, str]] = {}
     for path in records:
         for rec in read_records(Path(path)):
             name = (rec.guard_report or {}).get("dump")
             if name and name not in outcomes:
-                outcomes[name] = (rec.success, rec.steps)
+                outcomes[name] = (rec.success, rec.steps, rec.stress_id)
     out = []
     for path in sorted(Path(folder).glob("*.npz")):
         if path.name.startswith("."):
@@ -121,7 +122,7 @@ def read_episodes(folder: str | Path, records: list[str | Path] = ()) -> list[di
         episode["instruction"] = str(episode["instruction"])
         episode["meta"] = json.loads(str(episode["meta"]))
         episode["file"] = path.name
-        success, steps = outcomes.get(path.name, (None, None))
-        episode["success"], episode["steps"] = success, steps
+        success, steps, stress = outcomes.get(path.name, (None, None, None))
+        episode["success"], episode["steps"], episode["stress"] = success, steps, stress
         out.append(episode)
     return out

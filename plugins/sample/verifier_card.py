@@ -32,6 +32,7 @@ def card_markdown(meta: dict[str, Any]) -> str:
         f"{spec['proprio_dim']}-D, chunk {spec['chunk_len']} x {spec['action_dim']}, hashed bag of words of "
         f"{spec['vocab_size']}. ReST rounds: {meta['rounds']}. Data sha256 {meta['data_digest'][:16]}, weights "
         f"sha256 {meta['weights_digest'][:16]}.",
+        f"Trained on: {training_data(card.get('data') or {})}.",
         "",
         "| measure | held out | train |",
         "|---|---|---|",
@@ -48,6 +49,17 @@ def card_markdown(meta: dict[str, Any]) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def training_data(data: dict[str, Any]) -> str:
+    """What the training queries were: the stress conditions their episodes ran under, the proposals and K, the
+    selectors that chose what was executed (a card written before these were recorded says "not recorded")."""
+    def joined(key: str) -> str:
+        values = data.get(key)
+        return ", ".join(str(v) for v in values) if values else "not recorded"
+
+    return (f"conditions {joined('conditions')}; proposals {joined('proposals')}; K {joined('k')}; "
+            f"executed by {joined('selectors')}")
 
 
 def write_card(model: str | Path, meta: dict[str, Any]) -> tuple[Path, Path]:

@@ -113,6 +113,9 @@ def read_queries(sources: list[DumpSource]) -> tuple[Queries, dict[str, Any], st
         "successes": sum(bool(e["success"]) for e in episodes),
         "selectors": sorted({str(e["meta"].get("selector")) for e in episodes}),
         "k": sorted({int(e["meta"].get("k", 0)) for e in episodes}),
+        "proposals": sorted({str(e["meta"].get("proposal")) for e in episodes}),
+        # the stress conditions the episodes ran under ("none": clean), from their records
+        "conditions": sorted({str(e["stress"]) for e in episodes if e["stress"] is not None}),
     }
     h = hashlib.sha256()
     for e in episodes:
