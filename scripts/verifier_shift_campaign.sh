@@ -7,11 +7,12 @@
 #      the unguarded arm reads nothing of the guard), only the guarded arm run.
 # Each run is skipped when its summary exists and resumed when it stopped, so an interrupted campaign continues.
 # Usage: scripts/verifier_shift_campaign.sh OUT NAME VERIFIER [run options: --suite, --tasks, --backbone, ...]
-#   env: FAMILIES ("action"), SEVERITY (3), INITS (0-19), K (8), PROPOSAL (policy), SIGMA (0.1), WORKERS (1),
-#        ARMS ("verifier random ceiling")
+#   env: FAMILIES ("action"), SEVERITY (3), INITS (0-19), K (8), PROPOSAL (policy), SIGMA (0.1), SAMPLES (2, with
+#        PROPOSAL=mix: how many of the K are policy chunks), WORKERS (1), ARMS ("verifier random ceiling")
 # PROPOSAL=policy: K queries of the stack; under an action family each re-query is a fresh draw of the channel
 # (stressors sit between the backbone and the guard), so a selector that reads the candidates can refuse a
-# corrupted one. perturb/shift candidates are built around the delivered chunk and carry its corruption.
+# corrupted one. perturb/shift candidates are built around the delivered chunk and carry its corruption; mix builds
+# them around the mean of SAMPLES such draws, gripper by their majority vote.
 # Tables: python scripts/sample_tables.py (after scripts/publish_run.py on each run).
 set -u
 cd "$(dirname "$0")/.."
@@ -23,7 +24,9 @@ VERIFIER="${3:?usage: scripts/verifier_shift_campaign.sh OUT NAME VERIFIER [run 
 shift 3
 FAMILIES="${FAMILIES:-action}"; SEVERITY="${SEVERITY:-3}"; INITS="${INITS:-0-19}"
 K="${K:-8}"; PROPOSAL="${PROPOSAL:-policy}"; SIGMA="${SIGMA:-0.1}"; WORKERS="${WORKERS:-1}"
-ARMS="${ARMS:-verifier random ceiling}"
+ARMS="${ARMS:-verifier random ceiling}"; SAMPLES="${SAMPLES:-2}"
+extra=(); extra_opts=()
+[ "$PROPOSAL" = mix ] && { extra=(--guard-opt "samples=$SAMPLES"); extra_opts=("samples=$SAMPLES"); }
 [ -f "$VERIFIER" ] || { echo "verifier_shift_campaign.sh: no verifier at $VERIFIER (scripts/verifier_rest.sh trains one)" >&2; exit 2; }
 log() { echo "== $(date +%T) $*"; }
 mkdir -p "$OUT"
@@ -31,7 +34,7 @@ tag="$PROPOSAL-k$K"
 for family in $FAMILIES; do
   cond=(--stress "$family" --severity "$SEVERITY")
   base=(--init "$INITS" "${cond[@]}" --guard sample --guard-opt "k=$K" --guard-opt "proposal=$PROPOSAL"
-        --guard-opt "sigma=$SIGMA" --workers "$WORKERS" --no-progress "$@")
+        --guard-opt "sigma=$SIGMA" "${extra[@]}" --workers "$WORKERS" --no-progress "$@")
   source_run="$OUT/$NAME-verifier-$tag-$family-s$SEVERITY"
   for arm in $ARMS; do
     run="$OUT/$NAME-$arm-$tag-$family-s$SEVERITY"
@@ -48,7 +51,7 @@ for family in $FAMILIES; do
     resume=()
     if [ "$arm" != verifier ] && [ ! -f "$run/manifest.json" ]; then
       [ -f "$source_run/summary.json" ] || { echo "verifier_shift_campaign.sh: $arm needs $source_run first" >&2; exit 1; }
-      $PY scripts/guard_reuse_unguarded.py "$source_run" "$run" "${opts[@]}" || exit 1
+      $PY scripts/guard_reuse_unguarded.py "$source_run" "$run" "${opts[@]}" "${extra_opts[@]}" || exit 1
     fi
     [ -f "$run/manifest.json" ] && resume=(--resume)
     log "$run"

@@ -23,7 +23,7 @@ RUN = ("--suite", "spatial", "--tasks", "0", "--backbone", "random", "--max-step
 def _campaign(out: Path, verifier: Path, **env: str) -> subprocess.CompletedProcess:
     bin_dir = Path(sys.executable).parent
     full_env = {**os.environ, "RCRM_HARNESS": str(bin_dir / "rcrm-harness"), "RCRM_PYTHON": sys.executable,
-                "INITS": "0-1", "K": "3", **env}
+                "INITS": "0-1", "K": "3", "PROPOSAL": "mix", "SAMPLES": "2", **env}
     return subprocess.run(["bash", str(SCRIPT), str(out), "t0", str(verifier), *RUN], capture_output=True,
                           text=True, env=full_env, cwd=REPO, timeout=900)
 
@@ -44,7 +44,7 @@ def test_the_three_guarded_arms_share_one_unguarded_arm_and_say_which_is_privile
     out = tmp_path / "camp"
     done = _campaign(out, model)
     assert done.returncode == 0, done.stdout + done.stderr
-    runs = {arm: out / f"t0-{arm}-policy-k3-action-s3" for arm in ("verifier", "random", "ceiling")}
+    runs = {arm: out / f"t0-{arm}-mix-k3-action-s3" for arm in ("verifier", "random", "ceiling")}
     records = {arm: read_records(run / "records.jsonl") for arm, run in runs.items()}
 
     def unguarded(arm: str) -> list[tuple]:
@@ -52,13 +52,15 @@ def test_the_three_guarded_arms_share_one_unguarded_arm_and_say_which_is_privile
 
     assert len(unguarded("verifier")) == 2 and unguarded("random") == unguarded("verifier") == unguarded("ceiling")
     guards = {arm: {r.guard for r in records[arm] if r.arm == "guarded"} for arm in runs}
-    assert guards["verifier"] == {"sample:verifier:k3:policy"}
-    assert guards["random"] == {"sample:random:k3:policy"}
-    assert guards["ceiling"] == {"sample:expert:k3:policy:privileged"}
+    assert guards["verifier"] == {"sample:verifier:k3:mix:sigma0.1"}
+    assert guards["random"] == {"sample:random:k3:mix:sigma0.1"}
+    assert guards["ceiling"] == {"sample:expert:k3:mix:sigma0.1:privileged"}
     manifests = {arm: json.loads((run / "manifest.json").read_text()) for arm, run in runs.items()}
     assert [manifests[a]["guard"]["privileged"] for a in ("verifier", "random", "ceiling")] == [False, False, True]
     assert manifests["random"]["reused_unguarded_from"] == str(runs["verifier"])
-    # under the action preset each re-query is a fresh draw of the channel: the K candidates differ
+    # under the action preset each re-query is a fresh draw of the channel: the K candidates differ, and the
+    # options the reused runs were given (samples) are the ones their guarded arms ran with
+    assert {manifests[a]["protocol"]["guard_opts"]["samples"] for a in runs} == {"2"}
     decisions = [d for r in records["random"] if r.arm == "guarded" for d in r.guard_report["decisions"]]
     assert decisions and all(d["k"] == 3 for d in decisions) and any(d["spread"]["pairwise"] > 0 for d in decisions)
 
