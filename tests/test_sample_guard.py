@@ -91,6 +91,25 @@ def test_mix_perturbs_around_the_policy_samples_with_their_majority_gripper():
     assert np.abs(c[3:, :, :6] - center).max() < 0.6  # around the samples' mean, not around chunk 0 alone
 
 
+
+def test_mix_at_sigma_zero_adds_the_vote_of_the_policy_chunks_and_nothing_else():
+    samples = [chunk(0), chunk(1), chunk(2)]
+    samples[1][:, 6] = 1.0
+    samples[2][:, 6] = 1.0
+    calls = iter(samples[1:])
+    c = propose(samples[0], lambda: next(calls), kind="mix", k=4, sigma=0.0, samples=3, context=CONTEXT, step=0)
+    np.testing.assert_allclose(c[3, :, :6], np.clip(np.mean(samples, axis=0)[:, :6], -1, 1))
+    np.testing.assert_array_equal(c[3, :, 6], np.ones(8))
+    from harness.errors import UsageError
+    from harness.plugins.sample.guard import SampleGuard, SampleParams
+
+    SampleGuard.check_params(SampleParams(k=4, proposal="mix", samples=3, sigma=0.0), None)  # one vote: accepted
+    for k, n in ((6, 3), (2, 1)):  # copies of the vote; the "mean" of one chunk is that chunk
+        with pytest.raises(UsageError, match="give samples >= 2 and k = samples \\+ 1"):
+            SampleGuard.check_params(SampleParams(k=k, proposal="mix", samples=n, sigma=0.0), None)
+    with pytest.raises(UsageError, match="give sigma > 0"):
+        SampleGuard.check_params(SampleParams(k=4, proposal="perturb", sigma=0.0), None)
+
 # -- the identity selector, the random control: paired and reproducible; the verifier's training data -----------------
 def test_first_is_the_unguarded_arm_and_random_differs_reproducibly_with_its_training_data(tmp_path):
     runs = {}

@@ -34,7 +34,7 @@ class SampleParams:
                           help="policy: re-queries (fresh samples of a stochastic backbone); perturb: Gaussian "
                           "perturbations of the arm axes at every step; shift: one Gaussian offset of the arm axes per candidate "
                           "chunk; mix: `samples` policy chunks, the rest perturbed around "
-                          "their mean, gripper by majority vote")
+                          "their mean, gripper by majority vote (sigma=0, k=samples+1: the mean itself)")
     sigma: float = param(0.1, lo=0.0, hi=2.0, help="std of the perturbation of arm axes 0-5 (actions in [-1, 1])")
     samples: int = param(2, lo=1, hi=64, help="mix: how many of the K candidates are policy chunks")
     selector: str = param("first", choices=tuple(SELECTORS),
@@ -66,7 +66,14 @@ class SampleGuard(Guard):
     def check_params(cls, params: SampleParams, calibration: str | None) -> None:
         if params.proposal == "mix" and params.samples > params.k:
             raise UsageError(f"guard sample: samples={params.samples} exceeds k={params.k}; give samples <= k")
-        if params.proposal != "policy" and params.k > 1 and params.sigma == 0:
+        if params.proposal == "mix" and params.sigma == 0 and params.k > params.samples:
+            # sigma=0: the candidate after the policy chunks is their mean, gripper by majority vote (a vote, not a
+            # perturbation); more than one such candidate would be copies, and the mean of one chunk is that chunk.
+            if params.samples < 2 or params.k != params.samples + 1:
+                raise UsageError(f"guard sample: mix with sigma=0 adds one candidate, the mean of the policy chunks; "
+                                 f"give samples >= 2 and k = samples + 1 (here k={params.k}, "
+                                 f"samples={params.samples})")
+        elif params.proposal != "policy" and params.k > 1 and params.sigma == 0:
             raise UsageError("guard sample: sigma=0 makes every perturbation the delivered chunk; give sigma > 0")
         entry = SELECTORS[params.selector]
         if entry.check is not None:
