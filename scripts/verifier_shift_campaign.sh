@@ -7,7 +7,7 @@
 #      the unguarded arm reads nothing of the guard), only the guarded arm run.
 # Each run is skipped when its summary exists and resumed when it stopped, so an interrupted campaign continues.
 # Usage: scripts/verifier_shift_campaign.sh OUT NAME VERIFIER [run options: --suite, --tasks, --backbone, ...]
-#   env: FAMILIES ("action"), SEVERITY (3), INITS (0-19), K (8), PROPOSAL (policy), SIGMA (0.1), SAMPLES (2, with
+#   env: FAMILIES ("action"; "none" is the clean condition), SEVERITY (3), INITS (0-19), K (8), PROPOSAL (policy), SIGMA (0.1), SAMPLES (2, with
 #        PROPOSAL=mix: how many of the K are policy chunks), WORKERS (1), ARMS ("verifier random ceiling")
 # PROPOSAL=policy: K queries of the stack; under an action family each re-query is a fresh draw of the channel
 # (stressors sit between the backbone and the guard), so a selector that reads the candidates can refuse a
@@ -32,12 +32,14 @@ log() { echo "== $(date +%T) $*"; }
 mkdir -p "$OUT"
 tag="$PROPOSAL-k$K"
 for family in $FAMILIES; do
-  cond=(--stress "$family" --severity "$SEVERITY")
+  # "none": the clean condition (the clean gate's pairs), named so
+  if [ "$family" = none ]; then cond=(--stress none); where=clean
+  else cond=(--stress "$family" --severity "$SEVERITY"); where="$family-s$SEVERITY"; fi
   base=(--init "$INITS" "${cond[@]}" --guard sample --guard-opt "k=$K" --guard-opt "proposal=$PROPOSAL"
         --guard-opt "sigma=$SIGMA" "${extra[@]}" --workers "$WORKERS" --no-progress "$@")
-  source_run="$OUT/$NAME-verifier-$tag-$family-s$SEVERITY"
+  source_run="$OUT/$NAME-verifier-$tag-$where"
   for arm in $ARMS; do
-    run="$OUT/$NAME-$arm-$tag-$family-s$SEVERITY"
+    run="$OUT/$NAME-$arm-$tag-$where"
     [ -f "$run/summary.json" ] && continue
     case "$arm" in
       verifier) select=(--guard-opt selector=verifier --guard-opt "path=$VERIFIER" --require-unprivileged)

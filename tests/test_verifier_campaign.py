@@ -64,6 +64,16 @@ def test_the_three_guarded_arms_share_one_unguarded_arm_and_say_which_is_privile
     decisions = [d for r in records["random"] if r.arm == "guarded" for d in r.guard_report["decisions"]]
     assert decisions and all(d["k"] == 3 for d in decisions) and any(d["spread"]["pairwise"] > 0 for d in decisions)
 
+    # clean, with the vote (sigma 0), a deterministic backbone's K candidates are one chunk and its vote: the
+    # guarded arm executes exactly what the unguarded arm executes, whatever the verifier scores
+    clean = _campaign(out, model, FAMILIES="none", ARMS="verifier", SIGMA="0")
+    assert clean.returncode == 0, clean.stdout + clean.stderr
+    recs = read_records(out / "t0-verifier-mix-k3-clean" / "records.jsonl")
+    by_arm = {arm: sorted((r.init_index, r.actions_digest) for r in recs if r.arm == arm)
+              for arm in ("unguarded", "guarded")}
+    assert {r.stress_id for r in recs} == {"none"} and len(by_arm["guarded"]) == 2
+    assert by_arm["guarded"] == by_arm["unguarded"]
+
     # a second call finds every summary and runs nothing
     again = _campaign(out, model)
     assert again.returncode == 0 and "t0-verifier" not in again.stdout
