@@ -30,6 +30,7 @@ from published_io import NO_RUN, checkpoint_label, markdown, paired_cells, publi
 SELECTOR_LABELS = {
     "first": "first candidate (identity)",
     "random": "random of K (equal-budget control)",
+    "last": "last candidate (with mix at sigma 0: the vote)",
     "verifier": "learned verifier",
     "expert": "nearest the expert's chunk (privileged ceiling)",
 }

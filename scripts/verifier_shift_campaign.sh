@@ -1,14 +1,16 @@
 #!/usr/bin/env bash
 # Issue 36 item 4 under a stress family: the learned verifier against the unguarded arm, against random-of-K (the
-# same K candidates, one drawn at random: is it the verifier or the sampling?) and against the privileged ceiling
-# (the candidate nearest the scripted expert's plan), all on the same paired episodes.
+# same K candidates, one drawn at random: is it the verifier or the sampling?), optionally against the last
+# candidate (a fixed rule), and against the privileged ceiling (the candidate nearest the scripted expert's plan),
+# all on the same paired episodes.
 #   1. OUT/NAME-verifier-...: a paired run (unguarded + verifier-guarded), --require-unprivileged;
-#   2. OUT/NAME-random-... and OUT/NAME-ceiling-...: its unguarded records reused (scripts/guard_reuse_unguarded.py:
+#   2. OUT/NAME-random-..., OUT/NAME-last-..., OUT/NAME-ceiling-...: its unguarded records reused (scripts/guard_reuse_unguarded.py:
 #      the unguarded arm reads nothing of the guard), only the guarded arm run.
 # Each run is skipped when its summary exists and resumed when it stopped, so an interrupted campaign continues.
 # Usage: scripts/verifier_shift_campaign.sh OUT NAME VERIFIER [run options: --suite, --tasks, --backbone, ...]
 #   env: FAMILIES ("action"; "none" is the clean condition), SEVERITY (3), INITS (0-19), K (8), PROPOSAL (policy), SIGMA (0.1), SAMPLES (2, with
-#        PROPOSAL=mix: how many of the K are policy chunks), WORKERS (1), ARMS ("verifier random ceiling")
+#        PROPOSAL=mix: how many of the K are policy chunks), WORKERS (1), ARMS ("verifier random ceiling"; also
+#        "last": the last candidate, with PROPOSAL=mix SIGMA=0 K=SAMPLES+1 the vote of the policy chunks)
 # PROPOSAL=policy: K queries of the stack; under an action family each re-query is a fresh draw of the channel
 # (stressors sit between the backbone and the guard), so a selector that reads the candidates can refuse a
 # corrupted one. perturb/shift candidates are built around the delivered chunk and carry its corruption; mix builds
@@ -46,9 +48,11 @@ for family in $FAMILIES; do
                 opts=("k=$K" "path=$VERIFIER" "proposal=$PROPOSAL" selector=verifier "sigma=$SIGMA") ;;
       random)   select=(--guard-opt selector=random --require-unprivileged)
                 opts=("k=$K" "proposal=$PROPOSAL" selector=random "sigma=$SIGMA") ;;
+      last)     select=(--guard-opt selector=last --require-unprivileged)
+                opts=("k=$K" "proposal=$PROPOSAL" selector=last "sigma=$SIGMA") ;;
       ceiling)  select=(--guard-opt selector=expert)
                 opts=("k=$K" "proposal=$PROPOSAL" selector=expert "sigma=$SIGMA") ;;
-      *) echo "verifier_shift_campaign.sh: unknown arm $arm (verifier, random, ceiling)" >&2; exit 2 ;;
+      *) echo "verifier_shift_campaign.sh: unknown arm $arm (verifier, random, last, ceiling)" >&2; exit 2 ;;
     esac
     resume=()
     if [ "$arm" != verifier ] && [ ! -f "$run/manifest.json" ]; then

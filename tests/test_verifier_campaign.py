@@ -42,21 +42,26 @@ def test_the_three_guarded_arms_share_one_unguarded_arm_and_say_which_is_privile
     assert "Trained on: conditions action@3; proposals perturb; K 3;" in model.with_suffix(".card.md").read_text()
 
     out = tmp_path / "camp"
-    done = _campaign(out, model)
+    done = _campaign(out, model, ARMS="verifier random last ceiling")
     assert done.returncode == 0, done.stdout + done.stderr
-    runs = {arm: out / f"t0-{arm}-mix-k3-action-s3" for arm in ("verifier", "random", "ceiling")}
+    runs = {arm: out / f"t0-{arm}-mix-k3-action-s3" for arm in ("verifier", "random", "last", "ceiling")}
     records = {arm: read_records(run / "records.jsonl") for arm, run in runs.items()}
 
     def unguarded(arm: str) -> list[tuple]:
         return sorted((r.init_index, r.success, r.steps, r.stress_id) for r in records[arm] if r.arm == "unguarded")
 
-    assert len(unguarded("verifier")) == 2 and unguarded("random") == unguarded("verifier") == unguarded("ceiling")
+    assert len(unguarded("verifier")) == 2
+    assert unguarded("random") == unguarded("verifier") == unguarded("last") == unguarded("ceiling")
     guards = {arm: {r.guard for r in records[arm] if r.arm == "guarded"} for arm in runs}
     assert guards["verifier"] == {"sample:verifier:k3:mix:sigma0.1"}
     assert guards["random"] == {"sample:random:k3:mix:sigma0.1"}
+    assert guards["last"] == {"sample:last:k3:mix:sigma0.1"}
     assert guards["ceiling"] == {"sample:expert:k3:mix:sigma0.1:privileged"}
     manifests = {arm: json.loads((run / "manifest.json").read_text()) for arm, run in runs.items()}
-    assert [manifests[a]["guard"]["privileged"] for a in ("verifier", "random", "ceiling")] == [False, False, True]
+    assert [manifests[a]["guard"]["privileged"] for a in ("verifier", "random", "last", "ceiling")] == \
+        [False, False, False, True]
+    last = [d["chosen"] for r in records["last"] if r.arm == "guarded" for d in r.guard_report["decisions"]]
+    assert last and set(last) == {2}
     assert manifests["random"]["reused_unguarded_from"] == str(runs["verifier"])
     # under the action preset each re-query is a fresh draw of the channel: the K candidates differ, and the
     # options the reused runs were given (samples) are the ones their guarded arms ran with
@@ -75,7 +80,7 @@ def test_the_three_guarded_arms_share_one_unguarded_arm_and_say_which_is_privile
     assert by_arm["guarded"] == by_arm["unguarded"]
 
     # a second call finds every summary and runs nothing
-    again = _campaign(out, model)
+    again = _campaign(out, model, ARMS="verifier random last ceiling")
     assert again.returncode == 0 and "t0-verifier" not in again.stdout
 
 

@@ -2,8 +2,8 @@
 
 With `selector=first` it executes the delivered chunk (the identity verifier: a guarded arm equal in actions and
 outcomes to the unguarded one, whatever the proposals); `random` is the equal-budget control; `expert` is the
-privileged ceiling (the candidate closest to the scripted expert's plan from this state); `verifier` is the learned
-selector. Each query's decision record holds the candidates' spread, the index chosen, the selector's scores of
+privileged ceiling (the candidate closest to the scripted expert's plan from this state); `last` executes the last
+candidate (with `mix` at sigma 0, the vote of the policy chunks: a fixed rule); `verifier` is the learned selector. Each query's decision record holds the candidates' spread, the index chosen, the selector's scores of
 the candidates where it has them (the verifier's) and, where the expert labels (selector `expert` or
 `label=expert`), each candidate's distance to the expert's chunk.
 """
@@ -38,8 +38,9 @@ class SampleParams:
     sigma: float = param(0.1, lo=0.0, hi=2.0, help="std of the perturbation of arm axes 0-5 (actions in [-1, 1])")
     samples: int = param(2, lo=1, hi=64, help="mix: how many of the K candidates are policy chunks")
     selector: str = param("first", choices=tuple(SELECTORS),
-                          help="first (the delivered chunk), random (equal-budget control), expert (privileged "
-                          "ceiling), verifier (learned; needs path)")
+                          help="first (the delivered chunk), random (equal-budget control), last (the last "
+                          "candidate: with mix at sigma=0, the vote), expert (privileged ceiling), verifier (learned; "
+                          "needs path)")
     path: str = param("", help="the selector's model file (selector verifier)")
     label: str = param("none", choices=LABELS, help="expert: label every query with the scripted expert's chunk "
                        "and each candidate's distance to it (privileged)")

@@ -103,6 +103,18 @@ class RandomSelector:
         return int(rng.integers(0, len(candidates)))
 
 
+class LastSelector:
+    """The last candidate. With `proposal=mix`, `sigma=0` and `k = samples + 1` it is the vote of the policy chunks
+    (their mean, gripper by majority): the fixed rule a learned verifier over the same candidates has to beat."""
+
+    name = "last"
+    privileged = False
+    needs_images = False
+
+    def choose(self, ctx: QueryContext, candidates: np.ndarray, rng: np.random.Generator, obs: Any) -> int:
+        return len(candidates) - 1
+
+
 class ExpertSelector:
     """The privileged ceiling: the candidate closest (`chunk_distance`) to the chunk the scripted expert plans from
     this state. Where the expert cannot plan, candidate 0 (the guard's report says so at that query)."""
@@ -158,6 +170,7 @@ def _verifier() -> Any:
 SELECTORS: dict[str, SelectorEntry] = {
     "first": SelectorEntry(lambda options: FirstSelector(), privileged=False),
     "random": SelectorEntry(lambda options: RandomSelector(), privileged=False),
+    "last": SelectorEntry(lambda options: LastSelector(), privileged=False),
     "expert": SelectorEntry(lambda options: ExpertSelector(options.expert), privileged=True),
     "verifier": SelectorEntry(_verifier_make, privileged=False, check=_verifier_check, files=_verifier_files),
 }
