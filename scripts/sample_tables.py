@@ -7,7 +7,8 @@ runs in results/published/ (manifest guard `sample`):
 - `verifier-card`: the learned verifier's model card (the `verifier.card.json` published beside the run that used it);
 - `verifier-paired`: on each set of pairs, the policy alone, then each selector that ran on the same pairs (random of
   K, the learned verifier, the privileged ceiling), each against the unguarded arm, with the share of the ceiling's
-  gain, the backbone calls and seconds an episode, and the clean gate's verdict.
+  gain, the backbone calls and seconds an episode, and the clean gate's verdict;
+- `sample-lost-pairs`: every pair a sample-guard run lost, with what its decision records say.
 
 A row of a privileged run says so. The numbers come from the records (Wilson intervals, exact McNemar, the interval
 `rcrm-harness report` shows), never from prose.
@@ -315,9 +316,44 @@ def verifier_paired(published: Path) -> str:
         "policy (perturbations are not calls); seconds are wall time an episode on the CPU that ran it."])
 
 
+def sample_lost_pairs(published: Path) -> str:
+    """Every pair a sample-guard run lost (the unguarded arm solved it, the guarded arm did not) and what the guarded
+    episode's decision records say: how often the selector executed a candidate other than the policy's chunk,
+    by how much it preferred it, and how near the expert's chunk it was where the run labels."""
+    headers = ["run", "pair", "unguarded steps", "guarded: steps, end", "queries executing another candidate",
+               "score of the executed - candidate 0's (mean)", "action error: executed / candidate 0 (mean)"]
+    rows: list[list[str]] = []
+    for name, run in sample_runs(published):
+        alone = {r.pair_key: r for r in run.records if r.arm == "unguarded"}
+        for g in guarded(run):
+            u = alone.get(g.pair_key)
+            if u is None or not u.success or g.success:
+                continue
+            ds = (g.guard_report or {}).get("decisions") or []
+            moved = [d for d in ds if d["chosen"] != 0]
+            margins = [d["scores"][d["chosen"]] - d["scores"][0] for d in moved if "scores" in d]
+            labelled = [d for d in moved if "distances" in d]
+            end = "error: " + str((g.error or {}).get("type")) if g.error else (
+                "out of steps" if g.steps >= g.max_steps else "ended")
+            rows.append([f"`{name}`", f"{g.task_id} / {g.init_source} {g.init_index}" +
+                         (f", `{g.stress_id}`" if g.stress_id != "none" else ""), str(u.steps), f"{g.steps}, {end}",
+                         f"{len(moved)} of {len(ds)}", mean(margins) if margins else "-",
+                         f"{mean([d['distances'][d['chosen']] for d in labelled])} / "
+                         f"{mean([d['distances'][0] for d in labelled])}" if labelled else "-"])
+    if not rows:
+        return markdown(headers, [[NO_RUN] + ["-"] * (len(headers) - 1)])
+    return markdown(headers, rows, [
+        "From each guarded episode's decision records (`guard_report.decisions`): a query executing another "
+        "candidate is one where the selector did not take the policy's own chunk (candidate 0); the score margin is "
+        "the verifier's (learned selectors only); the action error is the distance to the scripted expert's chunk, "
+        "in runs that label (privileged ones). Arms differ only by what the guard executed, so every lost pair "
+        "has at least one such query."])
+
+
 TABLES = {
     "sample-ceiling": sample_ceiling,
     "sample-action-error": sample_action_error,
     "verifier-card": verifier_card,
     "verifier-paired": verifier_paired,
+    "sample-lost-pairs": sample_lost_pairs,
 }

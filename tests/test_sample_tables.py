@@ -133,3 +133,21 @@ def test_a_stressed_run_says_its_condition_and_keeps_its_own_unguarded_pairs(tmp
     assert "10/10 = 100.0%" in fog and "4/10 = 40.0%" in fog and "6 / 0" in fog
     assert "4/10" in row(text, "| 1 |", "unguarded arm", "`obs-fog@3`")
     assert "`obs-fog@3`" in row(tables().verifier_paired(root), "policy alone (unguarded)", "obs-fog")
+
+
+def test_lost_pairs_lists_each_lost_pair_with_what_its_decisions_say(tmp_path):
+    # VERIFIER loses init 3 (the unguarded arm solved it); its decision executed candidate 0, so no other candidate
+    root = published(tmp_path, CEILING, VERIFIER, RANDOM)
+    text = tables().sample_lost_pairs(root)
+    lost = row(text, "`verifier-k8`")
+    assert "| 1 / official 3 |" in lost and "| 0 of 1 |" in lost
+    assert "`ceiling-k8`" not in text and "`random-k8`" not in text  # they lost no pair
+    # a lost pair whose guard executed another candidate says so, with the verifier's score margin
+    rec_path = root / "verifier-k8" / "records.jsonl"
+    lines = [json.loads(x) for x in rec_path.read_text().splitlines()]
+    for r in lines:
+        if r["arm"] == "guarded" and r["init_index"] == 3:
+            r["guard_report"]["decisions"][0] |= {"chosen": 2, "scores": [-0.5, 0.0, 0.75, -0.25]}
+    rec_path.write_text("".join(json.dumps(r) + "\n" for r in lines))
+    lost = row(tables().sample_lost_pairs(root), "`verifier-k8`")
+    assert "| 1 of 1 |" in lost and "| 1.250 |" in lost
