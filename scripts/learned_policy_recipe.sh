@@ -17,7 +17,8 @@
 # renders both cameras at every step (what a dataset needs): 30 demonstrations took 24 min with 2 workers there.
 # Under a loaded machine set THREADS=1: two OpenMP threads that lose their cores to other processes were 10x slower.
 # Re-running the script picks up where it stopped: demos resume, training resumes from its last checkpoint.
-# Checkpoints stay out of git: this script reproduces them.
+# Checkpoints stay out of git: this script rebuilds them (not bit for bit: CPU training here is not reproducible,
+# and two trainings of one command landed far apart, docs/learned-policy.md).
 #
 # Checkpoint selection (SELECT_INITS, default fresh:10@2; SELECT_INITS=none takes the last checkpoint, as the
 # recipe did before): the training loss is no guide, since on task 0 it kept falling while success collapsed from

@@ -69,8 +69,9 @@ def test_the_three_guarded_arms_share_one_unguarded_arm_and_say_which_is_privile
     decisions = [d for r in records["random"] if r.arm == "guarded" for d in r.guard_report["decisions"]]
     assert decisions and all(d["k"] == 3 for d in decisions) and any(d["spread"]["pairwise"] > 0 for d in decisions)
 
-    # clean, with the vote (sigma 0), a deterministic backbone's K candidates are one chunk and its vote: the
-    # guarded arm executes exactly what the unguarded arm executes, whatever the verifier scores
+    # clean, with the vote (sigma 0), a deterministic backbone's K candidates are one chunk and its vote, which is
+    # the chunk itself where its gripper commands are +-1 (the random backbone's): the guarded arm executes exactly
+    # what the unguarded arm executes, whatever the verifier scores
     clean = _campaign(out, model, FAMILIES="none", ARMS="verifier", SIGMA="0")
     assert clean.returncode == 0, clean.stdout + clean.stderr
     recs = read_records(out / "t0-verifier-mix-k3-clean" / "records.jsonl")
