@@ -149,13 +149,12 @@ def sample_ceiling(published: Path) -> str:
             ds = [d for r in recs for d in ((r.guard_report or {}).get("decisions") or [])]
             errors = [d["action_error"] for d in ds if "action_error" in d]
             unplanned = sum(1 for d in ds if "expert" in d)
-            rows.append(((policy, task, recs[0].stress_id, k_of(run), proposal_of(run)), [
+            rows.append(((policy, task, stress, k_of(run), proposal_of(run)), [
                 policy, str(task), proposal_of(run), str(k_of(run)), inits_label(recs),
                 wilson_cell([r.success for r in recs]),
                 wilson_cell([u for _g, u in pairs]), f"{won} / {lost}" if pairs else "-",
                 pvalue(mcnemar_exact(won, lost).p_two_sided) if pairs else "-", mean(errors),
                 mean([d["spread"]["pairwise"] for d in ds]), f"{unplanned} of {len(ds)} queries"]))
-            stress = recs[0].stress_id
             if (policy, task, stress) not in seen_unguarded:
                 seen_unguarded.add((policy, task, stress))
                 base = [s for (p, key), s in alone.items()
@@ -346,8 +345,8 @@ def sample_lost_pairs(published: Path) -> str:
         "From each guarded episode's decision records (`guard_report.decisions`): a query executing another "
         "candidate is one where the selector did not take the policy's own chunk (candidate 0); the score margin is "
         "the verifier's (learned selectors only); the action error is the distance to the scripted expert's chunk, "
-        "in runs that label (privileged ones). Arms differ only by what the guard executed, so every lost pair "
-        "has at least one such query."])
+        "in runs that label (privileged ones). The arms differ only by what the guard executed: a lost pair with no "
+        "such query lost to the simulation, not to the selector."])
 
 
 TABLES = {

@@ -27,8 +27,9 @@ shift 3
 FAMILIES="${FAMILIES:-action}"; SEVERITY="${SEVERITY:-3}"; INITS="${INITS:-0-19}"
 K="${K:-8}"; PROPOSAL="${PROPOSAL:-policy}"; SIGMA="${SIGMA:-0.1}"; WORKERS="${WORKERS:-1}"
 ARMS="${ARMS:-verifier random ceiling}"; SAMPLES="${SAMPLES:-2}"
-extra=(); extra_opts=()
-[ "$PROPOSAL" = mix ] && { extra=(--guard-opt "samples=$SAMPLES"); extra_opts=("samples=$SAMPLES"); }
+# The guard options every arm shares; each arm adds its selector. The reused runs are seeded with the same list.
+shared=("k=$K" "proposal=$PROPOSAL" "sigma=$SIGMA")
+[ "$PROPOSAL" = mix ] && shared+=("samples=$SAMPLES")
 [ -f "$VERIFIER" ] || { echo "verifier_shift_campaign.sh: no verifier at $VERIFIER (scripts/verifier_rest.sh trains one)" >&2; exit 2; }
 log() { echo "== $(date +%T) $*"; }
 mkdir -p "$OUT"
@@ -37,31 +38,27 @@ for family in $FAMILIES; do
   # "none": the clean condition (the clean gate's pairs), named so
   if [ "$family" = none ]; then cond=(--stress none); where=clean
   else cond=(--stress "$family" --severity "$SEVERITY"); where="$family-s$SEVERITY"; fi
-  base=(--init "$INITS" "${cond[@]}" --guard sample --guard-opt "k=$K" --guard-opt "proposal=$PROPOSAL"
-        --guard-opt "sigma=$SIGMA" "${extra[@]}" --workers "$WORKERS" --no-progress "$@")
+  base=(--init "$INITS" "${cond[@]}" --guard sample --workers "$WORKERS" --no-progress "$@")
   source_run="$OUT/$NAME-verifier-$tag-$where"
   for arm in $ARMS; do
     run="$OUT/$NAME-$arm-$tag-$where"
     [ -f "$run/summary.json" ] && continue
+    unprivileged=(--require-unprivileged)
     case "$arm" in
-      verifier) select=(--guard-opt selector=verifier --guard-opt "path=$VERIFIER" --require-unprivileged)
-                opts=("k=$K" "path=$VERIFIER" "proposal=$PROPOSAL" selector=verifier "sigma=$SIGMA") ;;
-      random)   select=(--guard-opt selector=random --require-unprivileged)
-                opts=("k=$K" "proposal=$PROPOSAL" selector=random "sigma=$SIGMA") ;;
-      last)     select=(--guard-opt selector=last --require-unprivileged)
-                opts=("k=$K" "proposal=$PROPOSAL" selector=last "sigma=$SIGMA") ;;
-      ceiling)  select=(--guard-opt selector=expert)
-                opts=("k=$K" "proposal=$PROPOSAL" selector=expert "sigma=$SIGMA") ;;
+      verifier) opts=("${shared[@]}" selector=verifier "path=$VERIFIER") ;;
+      random|last) opts=("${shared[@]}" "selector=$arm") ;;
+      ceiling)  opts=("${shared[@]}" selector=expert); unprivileged=() ;;
       *) echo "verifier_shift_campaign.sh: unknown arm $arm (verifier, random, last, ceiling)" >&2; exit 2 ;;
     esac
+    flags=(); for o in "${opts[@]}"; do flags+=(--guard-opt "$o"); done
     resume=()
     if [ "$arm" != verifier ] && [ ! -f "$run/manifest.json" ]; then
       [ -f "$source_run/summary.json" ] || { echo "verifier_shift_campaign.sh: $arm needs $source_run first" >&2; exit 1; }
-      $PY scripts/guard_reuse_unguarded.py "$source_run" "$run" "${opts[@]}" "${extra_opts[@]}" || exit 1
+      $PY scripts/guard_reuse_unguarded.py "$source_run" "$run" "${opts[@]}" || exit 1
     fi
     [ -f "$run/manifest.json" ] && resume=(--resume)
     log "$run"
-    $H run "${base[@]}" "${select[@]}" --out "$run" "${resume[@]}" 2>&1 | grep -v WARNING | tail -3
+    $H run "${base[@]}" "${flags[@]}" "${unprivileged[@]}" --out "$run" "${resume[@]}" 2>&1 | grep -v WARNING | tail -3
     [ -f "$run/summary.json" ] || { echo "verifier_shift_campaign.sh: $run did not finish" >&2; exit 1; }
   done
 done

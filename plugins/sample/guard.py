@@ -3,9 +3,10 @@
 With `selector=first` it executes the delivered chunk (the identity verifier: a guarded arm equal in actions and
 outcomes to the unguarded one, whatever the proposals); `random` is the equal-budget control; `expert` is the
 privileged ceiling (the candidate closest to the scripted expert's plan from this state); `last` executes the last
-candidate (with `mix` at sigma 0, the vote of the policy chunks: a fixed rule); `verifier` is the learned selector. Each query's decision record holds the candidates' spread, the index chosen, the selector's scores of
-the candidates where it has them (the verifier's) and, where the expert labels (selector `expert` or
-`label=expert`), each candidate's distance to the expert's chunk.
+candidate (with `mix` at sigma 0, the vote of the policy chunks: a fixed rule); `verifier` is the learned selector.
+Each query's decision record holds the candidates' spread, the index chosen, the selector's scores of the candidates
+where it has them (the verifier's) and, where the expert labels (selector `expert` or `label=expert`), each
+candidate's distance to the expert's chunk.
 """
 
 from __future__ import annotations
