@@ -8,7 +8,10 @@ runs in results/published/ (manifest guard `sample`):
 - `verifier-paired`: on each set of pairs, the policy alone, then each selector that ran on the same pairs (random of
   K, the learned verifier, the privileged ceiling), each against the unguarded arm, with the share of the ceiling's
   gain, the backbone calls and seconds an episode, and the clean gate's verdict;
-- `sample-lost-pairs`: every pair a sample-guard run lost, with what its decision records say.
+- `sample-lost-pairs`: every pair a sample-guard run lost, with what its decision records say;
+- `rollout-ceiling`: the consequence ceiling (selector `rollout`: simulate each candidate forward, keep the first
+  that succeeds) per policy, task, proposal, K and budget, with whether its predictions held and what the
+  simulations cost.
 
 A row of a privileged run says so. The numbers come from the records (Wilson intervals, exact McNemar, the interval
 `rcrm-harness report` shows), never from prose.
@@ -34,7 +37,9 @@ SELECTOR_LABELS = {
     "last": "last candidate (with mix at sigma 0: the vote)",
     "verifier": "learned verifier",
     "expert": "nearest the expert's chunk (privileged ceiling)",
+    "rollout": "first candidate whose simulation succeeds (privileged consequence ceiling)",
 }
+CEILINGS = ("rollout", "expert")  # privileged selectors, the stronger first: the ceiling a group's shares divide by
 CARD = "verifier.card.json"
 
 
@@ -282,7 +287,7 @@ def verifier_paired(published: Path) -> str:
         rows.append([policy, tasks, pairs_label, "policy alone (unguarded)", "-", "1", rate_with_errors(unguarded),
                      "-", "-", "-", "-", f"{unguarded['backbone_queries_mean']:.1f}",
                      f"{unguarded['wall_s_mean']:.1f}", "-"])
-        ceiling = next((e for _n, r in members if selector_of(r) == "expert"
+        ceiling = next((e for selector in CEILINGS for _n, r in members if selector_of(r) == selector
                         for e in r.summary["conditions"].values()), None)
         gain = None if ceiling is None else ceiling["arms"]["guarded"]["success_rate"] - unguarded["success_rate"]
         for name, run in members:
@@ -290,9 +295,9 @@ def verifier_paired(published: Path) -> str:
                 g = entry["arms"]["guarded"]
                 _u, _g, diff, won_lost, p = paired_cells(entry)
                 share = "-"
-                if gain is not None and gain <= 0 and selector_of(run) != "expert":
+                if gain is not None and gain <= 0 and selector_of(run) not in CEILINGS:
                     share = "- (no gain to share)"  # a ratio to a loss would read as progress
-                elif gain and selector_of(run) != "expert":
+                elif gain and selector_of(run) not in CEILINGS:
                     share = f"{(g['success_rate'] - unguarded['success_rate']) / gain:+.2f}"
                 ni = (entry.get("paired") or {}).get("non_inferiority") or {}
                 gate = ni.get("verdict", "-") if stress_id == "none" else "-"
@@ -349,10 +354,57 @@ def sample_lost_pairs(published: Path) -> str:
         "such query lost to the simulation, not to the selector."])
 
 
+# ---------------------------------------------------------------------------------------------------------------
+# The consequence ceiling
+
+
+def rollout_ceiling(published: Path) -> str:
+    """The consequence ceiling per policy, task, proposal, K and budget: success beside the unguarded arm on the
+    same pairs, whether each prediction held, and what the simulations cost."""
+    headers = ["policy", "task", "pairs", "proposal", "K", "budget (simulations / episode)",
+               "ceiling success [95% Wilson] (privileged)", "unguarded, same pairs", "won / lost", "exact McNemar p",
+               "predictions held", "simulations / episode", "simulated steps / episode", "simulation s / episode"]
+    runs = sample_runs(published)
+    alone = unguarded_outcomes(runs)
+    rows: list[tuple[tuple, list[str]]] = []
+    for name, run in runs:
+        if selector_of(run) != "rollout":
+            continue
+        policy = policy_of(run)
+        budget = guard_opts(run).get("rollouts", "48")
+        for task, stress in sorted({(r.task_id, r.stress_id) for r in guarded(run)}):
+            recs = [r for r in guarded(run) if r.task_id == task and r.stress_id == stress]
+            pairs = [(r.success, alone[(policy, r.pair_key)]) for r in recs if (policy, r.pair_key) in alone]
+            won = sum(g and not u for g, u in pairs)
+            lost = sum(u and not g for g, u in pairs)
+            reports = [((r.guard_report or {}).get("selector_report") or {}, r) for r in recs]
+            predicted = [(rep["prediction"], r) for rep, r in reports if rep.get("prediction")]
+            held = sum(r.success and r.steps == p["success_step"] for p, r in predicted)
+            rows.append(((policy, task, stress, proposal_of(run), k_of(run), int(budget)), [
+                policy, str(task), inits_label(recs), proposal_of(run), str(k_of(run)), budget,
+                wilson_cell([r.success for r in recs]), wilson_cell([u for _g, u in pairs]),
+                f"{won} / {lost}" if pairs else "-", pvalue(mcnemar_exact(won, lost).p_two_sided) if pairs else "-",
+                f"{held} of {len(predicted)}", mean([rep.get("simulations", 0) for rep, _r in reports], 1),
+                mean([rep.get("rollout_steps", 0) for rep, _r in reports], 0),
+                mean([rep.get("rollout_s", 0.0) for rep, _r in reports], 0)]))
+    if not rows:
+        return markdown(headers, [[NO_RUN] + ["-"] * (len(headers) - 1)])
+    return markdown(headers, [r for _key, r in sorted(rows, key=lambda kr: kr[0])], [
+        "Each row is one run of `--guard sample --guard-opt selector=rollout` (harness.plugins.sample.rollout): at "
+        "a query it simulates candidate 0, 1, ... forward from a snapshot of the simulator, the policy continuing on "
+        "the clean channel, and executes the first whose simulation succeeds; then it follows that simulation. It "
+        "reads the simulator and runs the policy on simulated futures: privileged, never a deployable guard. A "
+        "prediction held when the episode succeeded at exactly the step its simulation said (on a clean channel "
+        "every one must; under stress the simulation is a model). Simulations are not backbone calls of the "
+        "episode: they are counted here, with their steps and seconds on the CPU that ran them. K = 1 would be "
+        "the policy alone (one candidate, the policy's own chunk)."])
+
+
 TABLES = {
     "sample-ceiling": sample_ceiling,
     "sample-action-error": sample_action_error,
     "verifier-card": verifier_card,
     "verifier-paired": verifier_paired,
     "sample-lost-pairs": sample_lost_pairs,
+    "rollout-ceiling": rollout_ceiling,
 }

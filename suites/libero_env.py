@@ -24,6 +24,7 @@ import numpy as np
 from harness.interfaces.backbone import CAMERAS, Observation, PrivilegedView
 from harness.infra.init_source import FreshPlacement
 from harness.infra.proprio import proprio_from_robot
+from harness.suites import sim_snapshot
 from harness.suites.lazy_cameras import OnDemandCameras
 from harness.suites.libero_reset import (
     RESET_MODES,
@@ -185,7 +186,7 @@ class LiberoTaskEnv:
         view = None
         if privileged:
             raw = {k: np.array(v) for k, v in obs.items() if not k.endswith("_image")}
-            view = PrivilegedView(raw_obs=raw, goal_state=self.goal_state, env=self._env)
+            view = PrivilegedView(raw_obs=raw, goal_state=self.goal_state, env=self._env, task=self)
         return Observation(images=images, proprio=proprio_from_robot(robot), robot=robot, step=step, privileged=view)
 
     def frame(self, camera: str) -> np.ndarray | None:
@@ -218,6 +219,22 @@ class LiberoTaskEnv:
 
     def state(self) -> np.ndarray:
         return np.array(self._env.get_sim_state())
+
+    def snapshot(self) -> Any:
+        """Everything the next steps depend on (`harness.suites.sim_snapshot`), for `restore`: a privileged guard
+        simulates candidates forward and comes back. The env's timing counters are not part of it."""
+        sim = self._env.env.sim
+        return (sim_snapshot.take(sim.model._model, sim.data._data, [self._env, self.cameras]), dict(self._obs))
+
+    def restore(self, snapshot: Any) -> None:
+        """Back to the state `snapshot()` saved, exactly: the steps that follow are those that would have followed
+        it. The renders done since still count in `renders` (they were paid for)."""
+        saved, obs = snapshot
+        renders, render_s, step_s = self.cameras.renders, self.cameras.render_s, self.step_s
+        sim = self._env.env.sim
+        sim_snapshot.restore(sim.model._model, sim.data._data, saved)
+        self._obs = dict(obs)
+        self.cameras.renders, self.cameras.render_s, self.step_s = renders, render_s, step_s
 
     def raw_env(self) -> Any:
         """LIBERO's `OffScreenRenderEnv` (tests and benchmarks)."""

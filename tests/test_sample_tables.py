@@ -151,3 +151,46 @@ def test_lost_pairs_lists_each_lost_pair_with_what_its_decisions_say(tmp_path):
     rec_path.write_text("".join(json.dumps(r) + "\n" for r in lines))
     lost = row(tables().sample_lost_pairs(root), "`verifier-k8`")
     assert "| 1 of 1 |" in lost and "| 1.250 |" in lost
+
+
+def rollout_run(directory: Path, guarded: list[bool], *, held: bool = True) -> Path:
+    """A `selector=rollout` run on task 1, init 0-9 beside UNGUARDED: every guarded success was predicted (at the
+    step it ended, or one step later where `held` is False for the first of them)."""
+    path = sample_run(directory, "rollout", 4, guarded, privileged=True)
+    from harness.results.records import read_records
+
+    records = read_records(path / "records.jsonl")
+    first = True
+    out = []
+    for rec in records:
+        if rec.arm == "guarded":
+            report = dict(rec.guard_report)
+            prediction = None
+            if rec.success:
+                prediction = {"at_step": 10, "candidate": 1, "success_step": rec.steps + (0 if held or not first
+                                                                                           else 1)}
+                first = False
+            report["selector_report"] = {"simulations": 6 if rec.success else 48, "rollout_steps": 1000,
+                                         "rollout_s": 40.0, "prediction": prediction, "plan_left_at": []}
+            rec = dataclasses.replace(rec, guard_report=report)
+        out.append(rec)
+    m = json.loads((path / "manifest.json").read_text())
+    m["protocol"]["guard_opts"]["rollouts"] = "48"
+    return write_run(directory, out, m)
+
+
+def test_the_rollout_ceiling_table_says_privileged_and_whether_each_prediction_held(tmp_path):
+    ceiling = [True] * 8 + [False] * 2  # 4 won over UNGUARDED's 4/10, none lost
+    rollout_run(tmp_path / "published" / "rollout-k4", ceiling)
+    text = tables().rollout_ceiling(tmp_path / "published")
+    line = row(text, "| 4 | 48 |")
+    assert "8/10 = 80.0%" in line and "4/10 = 40.0%" in line and "4 / 0" in line and "| 8 of 8 |" in line
+    assert "| 0.125 |" in line  # exact McNemar two-sided p of 4 / 0
+    assert "| 14.4 |" in line  # simulations: (8 x 6 + 2 x 48) / 10
+    assert "privileged" in text
+    broken = tables().rollout_ceiling(rollout_run(tmp_path / "broken" / "rollout-k4", ceiling, held=False).parent)
+    assert "| 7 of 8 |" in row(broken, "| 4 | 48 |")
+    # the paired table divides shares by the consequence ceiling where a group has one
+    sample_run(tmp_path / "published" / "random-k4", "random", 4, UNGUARDED[:5] + [True] + [False] * 4)
+    paired = tables().verifier_paired(tmp_path / "published")
+    assert "+40.0 points" in paired and "+0.25" in row(paired, "random of K")  # (50 - 40) / (80 - 40)

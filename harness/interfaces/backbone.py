@@ -181,6 +181,17 @@ class Backbone(abc.ABC):
         """Facts for the manifest and records: checkpoint path and digest, device, dtype, library versions."""
         return {}
 
+    # -- simulating forward (a privileged guard asks the policy what it would do from states it simulates) -----------
+    def snapshot(self) -> Any:
+        """What `act` depends on besides its observation and the episode (a sampler's counters, planned actions
+        not yet returned), for `restore`. Default None: `act` reads nothing else. A backbone with such memory that
+        does not override this makes simulations ahead inexact; the guards that simulate check their predictions
+        against what then happened, and say so in their records."""
+        return None
+
+    def restore(self, snapshot: Any) -> None:
+        """Back to the state `snapshot()` returned."""
+
     @classmethod
     def reads(cls, params: Any) -> frozenset[str] | None:
         """The inputs this backbone reads with these parameters, known before it loads (`harness.interfaces.reach.INPUTS`:
@@ -222,3 +233,5 @@ class PrivilegedView:
     raw_obs: Mapping[str, np.ndarray]
     goal_state: list[list[str]]
     env: Any = field(repr=False, default=None)
+    # The task env itself (`TaskEnv`), for guards that simulate forward from a snapshot (`snapshot`/`restore`).
+    task: Any = field(repr=False, default=None)

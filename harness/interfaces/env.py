@@ -34,6 +34,13 @@ class TaskEnv(Protocol):
 
     def state(self) -> np.ndarray: ...
 
+    def snapshot(self) -> Any:
+        """Everything the next steps depend on, for `restore` (a privileged guard simulates forward and comes back).
+        A suite that cannot take one raises NotImplementedError; nothing in the official loop asks for it."""
+
+    def restore(self, snapshot: Any) -> None:
+        """Back to `snapshot()`'s state exactly: the steps that follow are those that would have followed it."""
+
     def frame(self, camera: str) -> np.ndarray | None: ...
 
     def close(self) -> None: ...

@@ -126,6 +126,11 @@ class Guard(abc.ABC):
     def reset(self, instruction: str, context: EpisodeContext) -> None:
         """Start an episode (the instruction as given to the backbone)."""
 
+    def attach_backbone(self, backbone: Any) -> None:
+        """Only a guard that declares privileged access is shown the backbone itself (before each `reset`), to ask
+        it what the policy would do from states it simulates (the `TaskEnv` comes with the privileged view).
+        Its calls are the guard's to count: they are not the loop's queries. Default: ignored."""
+
     @abc.abstractmethod
     def review(self, chunk: np.ndarray, obs: Observation, requery: Requery) -> np.ndarray:
         """Return the chunk to execute. `requery()` returns a further chunk for the same observation."""

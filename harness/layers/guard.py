@@ -33,6 +33,8 @@ class GuardLayer(ReportingLayer):
         self.extra_queries = 0
         super().reset(instruction, context)
         given = self.layers()[-1]
+        if self.guard.privileged:
+            self.guard.attach_backbone(given.backbone)
         self.guard.reset(getattr(given, "instruction_given", instruction), context)
 
     def act(self, obs: Observation, query: Query) -> np.ndarray:

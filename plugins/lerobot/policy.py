@@ -18,6 +18,8 @@ make it (float32 CHW images in [0, 1], rotated 180 degrees; float32 8-D state; t
 
 from __future__ import annotations
 
+import copy
+
 import sys
 import time
 from dataclasses import dataclass
@@ -254,6 +256,21 @@ class LeRobotPolicy(Backbone):
 
     def describe(self) -> dict[str, Any]:
         return dict(self._facts) | {"max_batch": self.max_batch}
+
+    def snapshot(self) -> Any:
+        """The latent's call counter, torch's generator and lerobot's queue of planned actions (not empty between
+        calls in step mode): what the next `act` depends on besides its observation."""
+        latent = None if self.latent is None else (self.latent._step, self.latent._call, self.latent.next)
+        queue = getattr(self.policy, "_action_queue", None)
+        return latent, self.torch.get_rng_state(), None if queue is None else copy.copy(queue)
+
+    def restore(self, snapshot: Any) -> None:
+        latent, rng, queue = snapshot
+        if latent is not None:
+            self.latent._step, self.latent._call, self.latent.next = latent
+        self.torch.set_rng_state(rng)
+        if queue is not None:
+            self.policy._action_queue = copy.copy(queue)
 
     # -- several clients of one loaded policy (rcrm-harness serve) ---------------------------------------------------
     def _batchable(self, config: Any) -> bool:

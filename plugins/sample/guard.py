@@ -3,7 +3,9 @@
 With `selector=first` it executes the delivered chunk (the identity verifier: a guarded arm equal in actions and
 outcomes to the unguarded one, whatever the proposals); `random` is the equal-budget control; `expert` is the
 privileged ceiling (the candidate closest to the scripted expert's plan from this state); `last` executes the last
-candidate (with `mix` at sigma 0, the vote of the policy chunks: a fixed rule); `verifier` is the learned selector.
+candidate (with `mix` at sigma 0, the vote of the policy chunks: a fixed rule); `rollout` is the consequence
+ceiling (privileged: it simulates each candidate forward from a snapshot, `harness.plugins.sample.rollout`);
+`verifier` is the learned selector.
 Each query's decision record holds the candidates' spread, the index chosen, the selector's scores of the candidates
 where it has them (the verifier's) and, where the expert labels (selector `expert` or `label=expert`), each
 candidate's distance to the expert's chunk.
@@ -40,24 +42,32 @@ class SampleParams:
     samples: int = param(2, lo=1, hi=64, help="mix: how many of the K candidates are policy chunks")
     selector: str = param("first", choices=tuple(SELECTORS),
                           help="first (the delivered chunk), random (equal-budget control), last (the last "
-                          "candidate: with mix at sigma=0, the vote), expert (privileged ceiling), verifier (learned; "
-                          "needs path)")
+                          "candidate: with mix at sigma=0, the vote), expert (privileged ceiling: nearest the "
+                          "expert's chunk), rollout (privileged ceiling: the first candidate whose simulation "
+                          "succeeds), verifier (learned; needs path)")
     path: str = param("", help="the selector's model file (selector verifier)")
     label: str = param("none", choices=LABELS, help="expert: label every query with the scripted expert's chunk "
                        "and each candidate's distance to it (privileged)")
+    rollouts: int = param(48, lo=1, hi=100000, help="selector rollout: the most simulations per episode (then "
+                          "candidate 0)")
     dump: str = param("", help="folder for one .npz per episode of every query's context, candidates and labels "
                       "(training data of a verifier); empty: none")
 
 
 def _uses_expert(params: SampleParams) -> bool:
+    """Whether the guard reads the simulator: a privileged selector, or the expert's labels."""
     return SELECTORS[params.selector].privileged or params.label == "expert"
+
+
+def _asks_expert(params: SampleParams) -> bool:
+    return SELECTORS[params.selector].expert or params.label == "expert"
 
 
 class SampleGuard(Guard):
     name = "sample"
     version = "1.0"
     summary = "sample K candidate chunks (policy samples or perturbations), execute the one a selector picks"
-    privileged_when = "selector=expert or label=expert"
+    privileged_when = "selector=expert, selector=rollout or label=expert"
     Params = SampleParams
 
     @classmethod
@@ -103,14 +113,19 @@ class SampleGuard(Guard):
         self.instruction = ""
         self.decisions: list[dict[str, Any]] = []
         self.episode_dump: EpisodeDump | None = None
+        self.backbone: Any = None
+
+    def attach_backbone(self, backbone: Any) -> None:
+        self.backbone = backbone
 
     def load(self, calibration_path: str | None) -> None:
-        if self.privileged:
+        if _asks_expert(self.params):
             from harness.plugins.sample.expert import ExpertLabeller
 
             self.expert = ExpertLabeller()
         self.selector = SELECTORS[self.params.selector].make(SelectorOptions(path=self.params.path,
-                                                                             expert=self.expert))
+                                                                             expert=self.expert,
+                                                                             budget=self.params.rollouts))
         if self.params.dump or getattr(self.selector, "needs_images", True):
             self.cameras = CAMERAS
 
@@ -120,6 +135,9 @@ class SampleGuard(Guard):
         self.decisions = []
         if self.expert is not None:
             self.expert.reset(instruction, context)
+        bind = getattr(self.selector, "bind", None)
+        if bind is not None:
+            bind(self.backbone, context)
         self.episode_dump = None
         if self.params.dump:
             p = self.params
@@ -154,6 +172,9 @@ class SampleGuard(Guard):
         scores = getattr(self.selector, "last_scores", None)
         if scores is not None:
             decision["scores"] = [round(float(x), 4) for x in scores]
+        detail = getattr(self.selector, "last_detail", None)
+        if detail:
+            decision.update(detail)
         if distances is not None:
             decision["distances"] = [round(float(d), 5) for d in distances]
             decision["action_error"] = round(float(distances[chosen]), 5)
@@ -183,6 +204,9 @@ class SampleGuard(Guard):
             "expert_unplanned": sum(1 for d in decisions if "expert" in d) if self.expert is not None else None,
             "decisions": decisions,
         }
+        selector_report = getattr(self.selector, "report", None)
+        if selector_report is not None:
+            out["selector_report"] = selector_report()
         if self.episode_dump is not None:
             out["dump"] = self.episode_dump.write(self.params.dump)
         return out

@@ -20,10 +20,13 @@ suite, task, scene, step), so a selector's random choice is the same in every ru
 guard's `Observation` (its `privileged` view is None unless the selector is privileged). `choose` returns an index
 in [0, K).
 
-A selector may also hold `last_scores` (K,), its scores of the query's candidates; the guard's decision record
-then shows them, so a reader sees why a candidate was chosen.
+A selector may also hold `last_scores` (K,), its scores of the query's candidates, and `last_detail`, a dict of
+what else it found at the query; the guard's decision record then shows them, so a reader sees why a candidate
+was chosen. A selector with `bind(backbone, context)` is given the backbone at each episode's start (privileged
+selectors only: the guard is shown it because it declares privileged access), and one with `report()` adds its
+episode summary to the guard's.
 
-Selectors are made by name from `SELECTORS`: name -> `SelectorEntry(make, privileged, check, files)`.
+Selectors are made by name from `SELECTORS`: name -> `SelectorEntry(make, privileged, expert, check, files)`.
 `make(options)` builds one per worker; `check(options)`, when given, runs in the parent before anything is written
 and raises `UsageError` naming the fix; `files(options)`, when given, names the files the selector reads with their
 sha256 (the run's manifest lists them under `guard.files`). The learned verifier (`selector=verifier`) lives in
@@ -64,17 +67,20 @@ class Selector(Protocol):
 
 @dataclass(frozen=True)
 class SelectorOptions:
-    """What a selector is built from: `path` (`--guard-opt path=...`, a model file for selectors that read one) and,
-    for privileged selectors, the guard's expert labeller (None otherwise)."""
+    """What a selector is built from: `path` (`--guard-opt path=...`, a model file for selectors that read one),
+    the guard's expert labeller for selectors that ask the expert (None otherwise), and `budget` (`rollouts`: the
+    most simulations per episode of a selector that simulates)."""
 
     path: str = ""
     expert: Any = None
+    budget: int = 0
 
 
 @dataclass(frozen=True)
 class SelectorEntry:
     make: Callable[[SelectorOptions], Selector]
     privileged: bool
+    expert: bool = False  # asks the scripted expert (the guard then keeps one, planning at every step)
     check: Callable[[SelectorOptions], None] | None = None
     files: Callable[[SelectorOptions], dict[str, dict[str, Any]]] | None = None
 
@@ -157,6 +163,12 @@ def _verifier_files(options: SelectorOptions) -> dict[str, dict[str, Any]]:
     return _verifier().input_files(options)
 
 
+def _rollout_make(options: SelectorOptions) -> Selector:
+    from harness.plugins.sample.rollout import RolloutSelector
+
+    return RolloutSelector(options.budget)
+
+
 def _verifier() -> Any:
     try:
         return importlib.import_module(VERIFIER_MODULE)
@@ -171,6 +183,7 @@ SELECTORS: dict[str, SelectorEntry] = {
     "first": SelectorEntry(lambda options: FirstSelector(), privileged=False),
     "random": SelectorEntry(lambda options: RandomSelector(), privileged=False),
     "last": SelectorEntry(lambda options: LastSelector(), privileged=False),
-    "expert": SelectorEntry(lambda options: ExpertSelector(options.expert), privileged=True),
+    "expert": SelectorEntry(lambda options: ExpertSelector(options.expert), privileged=True, expert=True),
+    "rollout": SelectorEntry(_rollout_make, privileged=True),
     "verifier": SelectorEntry(_verifier_make, privileged=False, check=_verifier_check, files=_verifier_files),
 }

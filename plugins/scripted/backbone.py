@@ -8,6 +8,7 @@ same per-episode phase memory give the same chunk, so it is a fair reference for
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from typing import Any
 
@@ -64,6 +65,14 @@ class Scripted(Backbone):
         self._goal = None
         self._done = []
         self.last_status = None
+
+    def snapshot(self) -> Any:
+        """The skills' phase clocks and grasp memory, the goal and the goals done: what a plan depends on besides
+        the simulator (the scene cache is rebuilt from the simulator)."""
+        return copy.deepcopy((self._skills, self._goal, self._done, self.last_status))
+
+    def restore(self, snapshot: Any) -> None:
+        self._skills, self._goal, self._done, self.last_status = copy.deepcopy(snapshot)
 
     def _scene_for(self, env: Any) -> Scene:
         inner = env.env if hasattr(env, "env") else env
