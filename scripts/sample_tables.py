@@ -24,7 +24,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from harness.plugins.sample.verifier_card import training_data
+from harness.plugins.sample.verifier_card import label_words, training_data
 from harness.report.blocks import pvalue
 from harness.report.data import RunData
 from harness.report.index import is_privileged
@@ -235,6 +235,7 @@ def verifier_card(published: Path) -> str:
         card, data = meta["card"], meta["card"].get("data", {})
         te, tr = card["heldout"], card["train"]
         d, v = te["distance_to_expert"], te["value"]
+        words = label_words(data)
 
         def num(x: Any, nd: int = 3) -> str:
             return "-" if x is None else f"{x:.{nd}f}"
@@ -245,11 +246,11 @@ def verifier_card(published: Path) -> str:
             ["", "episodes / queries", f"{te['episodes']} / {te['queries']}", f"{tr['episodes']} / {tr['queries']}"],
             ["", "dump queries kept (without frames or label)",
              f"{data.get('queries_kept', '-')} of {data.get('queries', '-')}", ""],
-            ["", "pairwise accuracy against the expert's ranking (chance 0.5)", num(te["pairwise_accuracy"]),
+            ["", f"pairwise accuracy against {words['ranking']} (chance 0.5)", num(te["pairwise_accuracy"]),
              num(tr["pairwise_accuracy"])],
-            ["", f"pick is the expert's nearest (chance {num(te['top1_chance'])})", num(te["top1_accuracy"]),
+            ["", f"pick is {words['pick']} (chance {num(te['top1_chance'])})", num(te["top1_accuracy"]),
              num(tr["top1_accuracy"])],
-            ["", "distance to the expert: pick / candidate 0 / random / nearest",
+            ["", words["distance"],
              f"{num(d['verifier_pick'])} / {num(d['first_candidate'])} / {num(d['random_candidate'])} / "
              f"{num(d['nearest_candidate'])}", ""],
             ["", "value head, failure: AUC", num(v["auc_failure"]), ""],
@@ -363,7 +364,8 @@ def rollout_ceiling(published: Path) -> str:
     same pairs, whether each prediction held, and what the simulations cost."""
     headers = ["policy", "task", "pairs", "proposal", "K", "budget (simulations / episode)",
                "ceiling success [95% Wilson] (privileged)", "unguarded, same pairs", "won / lost", "exact McNemar p",
-               "predictions held", "simulations / episode", "simulated steps / episode", "simulation s / episode"]
+               "predictions held", "found at query step (mean)", "successes / simulations", "simulations / episode",
+               "simulated steps / episode", "simulation s / episode"]
     runs = sample_runs(published)
     alone = unguarded_outcomes(runs)
     rows: list[tuple[tuple, list[str]]] = []
@@ -380,11 +382,15 @@ def rollout_ceiling(published: Path) -> str:
             reports = [((r.guard_report or {}).get("selector_report") or {}, r) for r in recs]
             predicted = [(rep["prediction"], r) for rep, r in reports if rep.get("prediction")]
             held = sum(r.success and r.steps == p["success_step"] for p, r in predicted)
+            simulated = [o for r in recs for d in ((r.guard_report or {}).get("decisions") or [])
+                         for o in d.get("simulated") or []]
             rows.append(((policy, task, stress, proposal_of(run), k_of(run), int(budget)), [
                 policy, str(task), inits_label(recs), proposal_of(run), str(k_of(run)), budget,
                 wilson_cell([r.success for r in recs]), wilson_cell([u for _g, u in pairs]),
                 f"{won} / {lost}" if pairs else "-", pvalue(mcnemar_exact(won, lost).p_two_sided) if pairs else "-",
-                f"{held} of {len(predicted)}", mean([rep.get("simulations", 0) for rep, _r in reports], 1),
+                f"{held} of {len(predicted)}", mean([p["at_step"] for p, _r in predicted], 1),
+                f"{sum(bool(o[1]) for o in simulated)} / {len(simulated)}",
+                mean([rep.get("simulations", 0) for rep, _r in reports], 1),
                 mean([rep.get("rollout_steps", 0) for rep, _r in reports], 0),
                 mean([rep.get("rollout_s", 0.0) for rep, _r in reports], 0)]))
     if not rows:
@@ -395,7 +401,9 @@ def rollout_ceiling(published: Path) -> str:
         "the clean channel, and executes the first whose simulation succeeds; then it follows that simulation. It "
         "reads the simulator and runs the policy on simulated futures: privileged, never a deployable guard. A "
         "prediction held when the episode succeeded at exactly the step its simulation said (on a clean channel "
-        "every one must; under stress the simulation is a model). Simulations are not backbone calls of the "
+        "every one must; under stress the simulation is a model). Found at: the query step of the committed "
+        "simulation (0: the first query). Successes / simulations: over every simulation the decisions list (a "
+        "query's search stops at its first success). Simulations are not backbone calls of the "
         "episode: they are counted here, with their steps and seconds on the CPU that ran them. K = 1 would be "
         "the policy alone (one candidate, the policy's own chunk)."])
 

@@ -14,10 +14,12 @@ from tests.conftest import run_cli
 CAMERAS = ("agentview", "robot0_eye_in_hand")
 
 
-def run_args(out, *extra: str, backbone: str = "scripted", task: int = 0, steps: int | None = None) -> list[str]:
+def run_args(out, *extra: str, backbone: str = "scripted", task: int = 0, steps: int | None = None,
+             selector: str = "rollout") -> list[str]:
     limit = [] if steps is None else ["--max-steps", str(steps)]
     return ["--suite", "spatial", "--tasks", str(task), "--episodes", "1", *limit, "--workers", "0", "--no-progress",
-            "--backbone", backbone, "--out", str(out), "--guard", "sample", "--guard-opt", "selector=rollout", *extra]
+            "--backbone", backbone, "--out", str(out), "--guard", "sample", "--guard-opt", f"selector={selector}",
+            *extra]
 
 
 def pair(out):
@@ -141,3 +143,51 @@ def test_a_run_that_claims_to_be_unprivileged_refuses_the_rollout_ceiling(tmp_pa
     proc = run_cli(*run_args(refused, backbone="zero", steps=8), "--require-unprivileged")
     assert proc.returncode == 2 and "guard sample:rollout:k4:perturb:sigma0.1:privileged is privileged" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and not refused.exists()
+
+
+def test_the_consequence_label_leaves_the_episode_as_it_was_and_lands_in_the_dump(tmp_path):
+    from harness.plugins.sample.dump import read_episodes
+
+    out = tmp_path / "labelled"
+    proc = run_cli(*run_args(out, "--guard-opt", "k=3", "--guard-opt", "sigma=0.3", "--guard-opt", "label=rollout",
+                             "--guard-opt", "rollouts=4", "--guard-opt", f"dump={out / 'data'}", backbone="random",
+                             steps=24, selector="first"))
+    assert proc.returncode == 0, proc.stderr
+    g, u = pair(out)
+    assert g.actions_digest == u.actions_digest and g.privileged  # labelling simulates, it does not act
+    decisions = g.guard_report["decisions"]
+    assert decisions[0]["consequence"] == [0, 0, 0] and decisions[1]["consequence"] == [0, None, None]
+    assert "consequence" not in decisions[2] and g.guard_report["label_report"]["simulations"] == 4
+    (episode,) = read_episodes(out / "data", [out / "records.jsonl"])
+    assert episode["consequence"].shape == (3, 3)
+    np.testing.assert_array_equal(episode["consequence"][:2], [[0, 0, 0], [0, np.nan, np.nan]])
+    assert np.isnan(episode["consequence"][2]).all()
+    refused = run_cli(*run_args(tmp_path / "twice", "--guard-opt", "label=rollout", backbone="zero", steps=8))
+    assert refused.returncode == 2 and "simulate every candidate twice" in refused.stderr
+
+
+def test_the_consequence_label_ranks_a_simulated_success_over_the_failures_and_nothing_else(tmp_path):
+    from harness.errors import UsageError
+    from harness.plugins.sample.dump import EpisodeDump
+    from harness.plugins.sample.verifier_data import DumpSource, read_queries
+    from harness.plugins.sample.verifier_train import preference_pairs
+
+    rng = np.random.default_rng(0)
+    images = {cam: rng.integers(0, 255, (128, 128, 3), dtype=np.uint8) for cam in CAMERAS}
+    for e in range(2):
+        dump = EpisodeDump({"task_id": 1, "scene": f"f{e}@0", "arm": "guarded", "k": 3}, "put the bowl on the plate")
+        labels = [np.array([0.0, 1.0, 0.0]), np.array([0.0, np.nan, np.nan]), None]  # simulated, budget spent, none
+        for q, consequence in enumerate(labels):
+            dump.add(images=images, proprio=np.zeros(8), step=10 * q, candidates=rng.normal(0, 0.3, (3, 10, 7)),
+                     chosen=0, expert=None, distance=None, consequence=consequence)
+        dump.write(tmp_path / "dump")
+    data, stats, _ = read_queries([DumpSource(tmp_path / "dump", ())], "consequence")
+    assert len(data) == 4 and stats["queries_without_label"] == 2 and stats["label"] == "consequence"
+    pairs = preference_pairs(data.distances, data.valid)
+    first = [i for i in range(len(data)) if data.valid[i].all()]
+    assert len(first) == 2
+    for i in first:  # the success beats each failure; the two failures are a tie
+        assert pairs[i].sum() == 2 and pairs[i, 1, 0] and pairs[i, 1, 2] and not pairs[i, 0, 2]
+    assert not pairs[[i for i in range(len(data)) if i not in first]].any()  # one simulated candidate: no pair
+    with pytest.raises(UsageError, match="label=expert"):
+        read_queries([DumpSource(tmp_path / "dump", ())], "expert")

@@ -35,6 +35,8 @@ def sample_run(directory: Path, selector: str, k: int, guarded: list[bool], *, p
         records.append(episode(1, init, "unguarded", u, run_id=directory.name, guard="sample", stress_id=stress))
         rec = episode(1, init, "guarded", g, run_id=directory.name, guard="sample", stress_id=stress)
         decision = {"step": 0, "k": k, "chosen": 0, "spread": {"pairwise": 0.2, "axis_std": [0.0] * 7}}
+        if selector == "rollout":
+            decision["simulated"] = [[0, False, 220], [1, True, 100]] if g else [[0, False, 220]]
         if distances is not None:
             decision |= {"action_error": min(distances), "distances": list(distances)}
         report = dict(rec.guard_report or {}) | {"name": "sample", "k": k, "selector": selector,
@@ -187,6 +189,7 @@ def test_the_rollout_ceiling_table_says_privileged_and_whether_each_prediction_h
     assert "8/10 = 80.0%" in line and "4/10 = 40.0%" in line and "4 / 0" in line and "| 8 of 8 |" in line
     assert "| 0.125 |" in line  # exact McNemar two-sided p of 4 / 0
     assert "| 14.4 |" in line  # simulations: (8 x 6 + 2 x 48) / 10
+    assert "| 10.0 | 8 / 18 |" in line  # found at step 10; a success in each guarded success's decisions
     assert "privileged" in text
     broken = tables().rollout_ceiling(rollout_run(tmp_path / "broken" / "rollout-k4", ceiling, held=False).parent)
     assert "| 7 of 8 |" in row(broken, "| 4 | 48 |")

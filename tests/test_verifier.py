@@ -198,7 +198,7 @@ def test_a_real_guarded_run_dumps_queries_the_verifier_trains_on_and_then_select
         model.with_suffix(".card.md").read_text()
     assert card["card"]["data"]["files"] == 2 and card["card"]["data"]["episodes_without_outcome"] == 0
     # the card says what the data were: the condition comes from the records (the dumping guard does not know it)
-    assert "Trained on: conditions none; proposals perturb; K 4; executed by first." in \
+    assert "Trained on: conditions none; proposals perturb; K 4; executed by first; label expert." in \
         model.with_suffix(".card.md").read_text()
     assert meta["inputs"]["image_size"] == 64 and meta["inputs"]["chunk_len"] == 8
     _check_the_dump_reader(run / "dump", tmp_path)

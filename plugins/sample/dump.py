@@ -5,6 +5,8 @@ Arrays (Q queries, K candidates, T the episode's longest chunk; shorter chunks N
     has_images   Q bool             proprio      Q x 8 float64      step     Q int64
     candidates   Q x K x T x 7      chunk_len    Q int64            chosen   Q int64
     expert       Q x T x 7 (NaN where no label)   expert_ok  Q bool  distance  Q x K (NaN where no label)
+    consequence  Q x K: each candidate's simulated outcome under `label=rollout`, 1 success, 0 failure (NaN where
+                 not simulated)
     instruction  0-d str            meta         0-d str (JSON: suite, task_id, init_index, scene, seed, arm,
                                                   max_steps, and the guard's k, proposal, sigma, selector, label)
 The guard never sees the episode's outcome: the record's `guard_report["dump"]` names the file, and
@@ -39,11 +41,12 @@ class EpisodeDump:
     name: str | None = None
 
     def add(self, *, images: dict[str, np.ndarray], proprio: np.ndarray, step: int, candidates: np.ndarray,
-            chosen: int, expert: np.ndarray | None, distance: np.ndarray | None) -> None:
+            chosen: int, expert: np.ndarray | None, distance: np.ndarray | None,
+            consequence: np.ndarray | None = None) -> None:
         small = {cam: resize_frame(images[cam], IMAGE_SIZE) if cam in images else None for cam in CAMERAS}
         self.rows.append({"images": small, "proprio": np.asarray(proprio, dtype=np.float64), "step": step,
                           "candidates": np.array(candidates, dtype=np.float64), "chosen": chosen,
-                          "expert": expert, "distance": distance})
+                          "expert": expert, "distance": distance, "consequence": consequence})
         if self.name is None:
             # Fixed at the first query, so a report asked for mid-episode (a video overlay) rewrites the same file.
             h = hashlib.blake2b(digest_size=8)
@@ -60,6 +63,7 @@ class EpisodeDump:
         candidates = np.full((q, k, t, 7), np.nan)
         expert = np.full((q, t, 7), np.nan)
         distance = np.full((q, k), np.nan)
+        consequence = np.full((q, k), np.nan)
         out: dict[str, np.ndarray] = {}
         for cam in CAMERAS:
             out[cam] = np.zeros((q, IMAGE_SIZE, IMAGE_SIZE, 3), dtype=np.uint8)
@@ -70,6 +74,8 @@ class EpisodeDump:
             if r["expert"] is not None:
                 expert[i, : len(r["expert"])] = r["expert"]
                 distance[i, : len(r["distance"])] = r["distance"]
+            if r["consequence"] is not None:
+                consequence[i, : len(r["consequence"])] = r["consequence"]
             present = [cam for cam in CAMERAS if r["images"][cam] is not None]
             has_images[i] = len(present) == len(CAMERAS)
             for cam in present:
@@ -84,6 +90,7 @@ class EpisodeDump:
             expert=expert,
             expert_ok=np.array([r["expert"] is not None for r in self.rows], dtype=bool),
             distance=distance,
+            consequence=consequence,
             instruction=np.array(self.instruction),
             meta=np.array(json.dumps({"schema": SCHEMA, **self.meta}, sort_keys=True)),
         )

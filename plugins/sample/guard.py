@@ -27,7 +27,7 @@ from harness.plugins.sample.selectors import SELECTORS, QueryContext, SelectorOp
 from harness.interfaces.params import param
 from harness.infra.rng import keyed_generator
 
-LABELS = ("none", "expert")
+LABELS = ("none", "expert", "rollout")
 
 
 @dataclass(frozen=True)
@@ -47,16 +47,17 @@ class SampleParams:
                           "succeeds), verifier (learned; needs path)")
     path: str = param("", help="the selector's model file (selector verifier)")
     label: str = param("none", choices=LABELS, help="expert: label every query with the scripted expert's chunk "
-                       "and each candidate's distance to it (privileged)")
-    rollouts: int = param(48, lo=1, hi=100000, help="selector rollout: the most simulations per episode (then "
-                          "candidate 0)")
+                       "and each candidate's distance to it; rollout: with each candidate's simulated outcome, "
+                       "while `rollouts` lasts (both privileged)")
+    rollouts: int = param(48, lo=1, hi=100000, help="selector rollout or label rollout: the most simulations per "
+                          "episode (then candidate 0, or no label)")
     dump: str = param("", help="folder for one .npz per episode of every query's context, candidates and labels "
                       "(training data of a verifier); empty: none")
 
 
 def _uses_expert(params: SampleParams) -> bool:
-    """Whether the guard reads the simulator: a privileged selector, or the expert's labels."""
-    return SELECTORS[params.selector].privileged or params.label == "expert"
+    """Whether the guard reads the simulator: a privileged selector, or any label (the expert's, the simulator's)."""
+    return SELECTORS[params.selector].privileged or params.label != "none"
 
 
 def _asks_expert(params: SampleParams) -> bool:
@@ -67,7 +68,7 @@ class SampleGuard(Guard):
     name = "sample"
     version = "1.0"
     summary = "sample K candidate chunks (policy samples or perturbations), execute the one a selector picks"
-    privileged_when = "selector=expert, selector=rollout or label=expert"
+    privileged_when = "selector=expert, selector=rollout, label=expert or label=rollout"
     Params = SampleParams
 
     @classmethod
@@ -87,6 +88,9 @@ class SampleGuard(Guard):
                                  f"samples={params.samples})")
         elif params.proposal != "policy" and params.k > 1 and params.sigma == 0:
             raise UsageError("guard sample: sigma=0 makes every perturbation the delivered chunk; give sigma > 0")
+        if params.label == "rollout" and params.selector == "rollout":
+            raise UsageError("guard sample: label=rollout with selector=rollout would simulate every candidate twice; "
+                             "the rollout selector's decisions already list what it simulated")
         entry = SELECTORS[params.selector]
         if entry.check is not None:
             entry.check(SelectorOptions(path=params.path))
@@ -114,6 +118,7 @@ class SampleGuard(Guard):
         self.decisions: list[dict[str, Any]] = []
         self.episode_dump: EpisodeDump | None = None
         self.backbone: Any = None
+        self.simulator: Any = None  # label=rollout
 
     def attach_backbone(self, backbone: Any) -> None:
         self.backbone = backbone
@@ -126,6 +131,10 @@ class SampleGuard(Guard):
         self.selector = SELECTORS[self.params.selector].make(SelectorOptions(path=self.params.path,
                                                                              expert=self.expert,
                                                                              budget=self.params.rollouts))
+        if self.params.label == "rollout":
+            from harness.plugins.sample.rollout import Simulator
+
+            self.simulator = Simulator(self.params.rollouts)
         if self.params.dump or getattr(self.selector, "needs_images", True):
             self.cameras = CAMERAS
 
@@ -138,6 +147,8 @@ class SampleGuard(Guard):
         bind = getattr(self.selector, "bind", None)
         if bind is not None:
             bind(self.backbone, context)
+        if self.simulator is not None:
+            self.simulator.bind(self.backbone, context)
         self.episode_dump = None
         if self.params.dump:
             p = self.params
@@ -159,6 +170,12 @@ class SampleGuard(Guard):
             if label is None:
                 decision["expert"] = f"expert could not plan: {self.expert.last_error}"
         distances = None if label is None else chunk_distances(candidates, label)
+        consequence = None
+        if self.simulator is not None and not self.simulator.spent:
+            from harness.plugins.sample.rollout import consequences
+
+            consequence = consequences(self.simulator, candidates, obs)
+            decision["consequence"] = [None if np.isnan(c) else int(c) for c in consequence]
         ctx = QueryContext(images=dict(obs.images), proprio=np.asarray(obs.proprio), instruction=self.instruction,
                            step=obs.step)
         rng = keyed_generator(context.seed, context.suite, context.task_id, context.scene, "sample-select", obs.step)
@@ -181,7 +198,7 @@ class SampleGuard(Guard):
         self.decisions.append(decision)
         if self.episode_dump is not None:
             self.episode_dump.add(images=obs.images, proprio=obs.proprio, step=obs.step, candidates=candidates,
-                                  chosen=chosen, expert=label, distance=distances)
+                                  chosen=chosen, expert=label, distance=distances, consequence=consequence)
         return candidates[chosen]
 
     def before_execute(self, action: np.ndarray, obs: Observation) -> np.ndarray:
@@ -207,6 +224,8 @@ class SampleGuard(Guard):
         selector_report = getattr(self.selector, "report", None)
         if selector_report is not None:
             out["selector_report"] = selector_report()
+        if self.simulator is not None:
+            out["label_report"] = self.simulator.report()
         if self.episode_dump is not None:
             out["dump"] = self.episode_dump.write(self.params.dump)
         return out

@@ -33,10 +33,8 @@ from harness.interfaces.policy import as_chunk
 from harness.pipeline.episode import OFFICIAL_BOUNDS, check_action
 
 
-class RolloutSelector:
-    name = "rollout"
-    privileged = True
-    needs_images = False
+class Simulator:
+    """Simulates a candidate chunk forward, the backbone continuing, and comes back; counts what that costs."""
 
     def __init__(self, budget: int) -> None:
         self.budget = int(budget)
@@ -44,59 +42,40 @@ class RolloutSelector:
         self.context: EpisodeContext | None = None
         self.cameras: tuple[str, ...] = ()
         self.backbone_privileged = False
-        self.last_detail: dict[str, Any] | None = None
-        self.reset_episode(None)
+        self.reset()
 
     def bind(self, backbone: Any, context: EpisodeContext) -> None:
+        if backbone is None:
+            raise RuntimeError("rollout: the guard was not shown the backbone (it must declare privileged access)")
         self.backbone = backbone
         self.context = context
         spec = backbone.spec()
         self.cameras = tuple(spec.cameras)
-        self.backbone_privileged = bool(spec.privileged)  # what the loop would show it (the scripted expert reads the sim)
-        self.reset_episode(context)
+        self.backbone_privileged = bool(spec.privileged)  # what the loop shows it (the scripted expert reads the sim)
+        self.reset()
 
-    def reset_episode(self, context: EpisodeContext | None) -> None:
+    def reset(self) -> None:
         self.simulations = 0
         self.rollout_steps = 0
         self.rollout_calls = 0
         self.rollout_s = 0.0
-        self.plan: dict[int, np.ndarray] | None = None  # the committed simulation's chunks by query step
-        self.predicted: dict[str, Any] | None = None
-        self.broken: list[int] = []  # steps where the delivered chunk left the committed plan
         self.errors: list[str] = []  # simulations that raised (each counted as a failed candidate)
 
-    def choose(self, ctx: Any, candidates: np.ndarray, rng: np.random.Generator, obs: Any) -> int:
-        if self.backbone is None or self.context is None:
-            raise RuntimeError("selector rollout: the guard did not attach the backbone (it must declare privileged)")
-        step = int(obs.step)
-        if self.plan is not None:
-            expected = self.plan.get(step)
-            if expected is not None and np.array_equal(expected, candidates[0]):
-                self.last_detail = {"rollout": "committed"}
-                return 0
-            self.broken.append(step)
-            self.plan, self.predicted = None, None
+    @property
+    def spent(self) -> bool:
+        return self.simulations >= self.budget
+
+    @staticmethod
+    def task_of(obs: Any) -> Any:
         task = None if obs.privileged is None else obs.privileged.task
         if task is None:
-            raise RuntimeError("selector rollout: the observation carries no task env to simulate in")
-        outcomes: list[list[Any]] = []
-        for index, candidate in enumerate(candidates):
-            if self.simulations >= self.budget:
-                break
-            success, end, seen = self._simulate(task, candidate, step)
-            outcomes.append([index, bool(success), end])
-            if success:
-                self.plan = seen
-                self.predicted = {"at_step": step, "candidate": index, "success_step": end}
-                self.last_detail = {"rollout": "found", "simulated": outcomes}
-                return index
-        self.last_detail = {"rollout": "none succeeds" if outcomes else "budget spent", "simulated": outcomes}
-        return 0
+            raise RuntimeError("rollout: the observation carries no task env to simulate in")
+        return task
 
-    def _simulate(self, task: Any, first: np.ndarray, step: int) -> tuple[bool, int, dict[int, np.ndarray]]:
+    def simulate(self, task: Any, first: np.ndarray, step: int) -> tuple[bool, int, dict[int, np.ndarray]]:
         """Execute `first`, then the backbone's chunks, from `step` until success or the step limit; then put the
         simulator and the backbone back. Returns (success, the step it ended at, the chunks the backbone gave)."""
-        assert self.context is not None
+        assert self.context is not None and self.backbone is not None
         started = time.perf_counter()
         self.simulations += 1
         max_steps = self.context.max_steps
@@ -107,7 +86,8 @@ class RolloutSelector:
         try:
             while t < max_steps:
                 if not queue:
-                    chunk = as_chunk(self.backbone.act(task.observation(t, self.cameras, self.backbone_privileged)), "rollout")
+                    chunk = as_chunk(self.backbone.act(task.observation(t, self.cameras, self.backbone_privileged)),
+                                     "rollout")
                     self.rollout_calls += 1
                     seen[t] = chunk
                     queue.extend(chunk)
@@ -129,6 +109,67 @@ class RolloutSelector:
 
     def report(self) -> dict[str, Any]:
         return {"simulations": self.simulations, "rollout_steps": self.rollout_steps,
-                "rollout_calls": self.rollout_calls, "rollout_s": round(self.rollout_s, 3),
-                "budget": self.budget, "prediction": self.predicted, "plan_left_at": self.broken,
+                "rollout_calls": self.rollout_calls, "rollout_s": round(self.rollout_s, 3), "budget": self.budget,
                 "simulation_errors": self.errors[:5], "simulation_error_count": len(self.errors)}
+
+
+def consequences(simulator: Simulator, candidates: np.ndarray, obs: Any) -> np.ndarray:
+    """`label=rollout`: every candidate's simulated outcome (1 success, 0 failure; NaN once the budget is spent),
+    the consequence label of a verifier's training data."""
+    out = np.full(len(candidates), np.nan)
+    task = simulator.task_of(obs)
+    for i, candidate in enumerate(candidates):
+        if simulator.spent:
+            break
+        out[i] = float(simulator.simulate(task, candidate, int(obs.step))[0])
+    return out
+
+
+class RolloutSelector:
+    name = "rollout"
+    privileged = True
+    needs_images = False
+
+    def __init__(self, budget: int) -> None:
+        self.sim = Simulator(budget)
+        self.last_detail: dict[str, Any] | None = None
+        self.reset_episode()
+
+    def bind(self, backbone: Any, context: EpisodeContext) -> None:
+        self.sim.bind(backbone, context)
+        self.reset_episode()
+
+    def reset_episode(self) -> None:
+        self.sim.reset()
+        self.plan: dict[int, np.ndarray] | None = None  # the committed simulation's chunks by query step
+        self.predicted: dict[str, Any] | None = None
+        self.broken: list[int] = []  # steps where the delivered chunk left the committed plan
+
+    def choose(self, ctx: Any, candidates: np.ndarray, rng: np.random.Generator, obs: Any) -> int:
+        if self.sim.backbone is None:
+            raise RuntimeError("selector rollout: the guard did not attach the backbone (it must declare privileged)")
+        step = int(obs.step)
+        if self.plan is not None:
+            expected = self.plan.get(step)
+            if expected is not None and np.array_equal(expected, candidates[0]):
+                self.last_detail = {"rollout": "committed"}
+                return 0
+            self.broken.append(step)
+            self.plan, self.predicted = None, None
+        task = self.sim.task_of(obs)
+        outcomes: list[list[Any]] = []
+        for index, candidate in enumerate(candidates):
+            if self.sim.spent:
+                break
+            success, end, seen = self.sim.simulate(task, candidate, step)
+            outcomes.append([index, bool(success), end])
+            if success:
+                self.plan = seen
+                self.predicted = {"at_step": step, "candidate": index, "success_step": end}
+                self.last_detail = {"rollout": "found", "simulated": outcomes}
+                return index
+        self.last_detail = {"rollout": "none succeeds" if outcomes else "budget spent", "simulated": outcomes}
+        return 0
+
+    def report(self) -> dict[str, Any]:
+        return self.sim.report() | {"prediction": self.predicted, "plan_left_at": self.broken}

@@ -34,6 +34,10 @@ class VerifierCommand(Command):
                        help="records.jsonl files with the episodes' outcomes (default: records.jsonl in or beside "
                             "each dump folder)")
         t.add_argument("--out", required=True, metavar="MODEL", help="the model file to write (e.g. verifier.pt)")
+        t.add_argument("--label", choices=("expert", "consequence"), default="expert",
+                       help="what ranks a query's candidates: expert (the distance to the expert's chunk, from "
+                            "--guard-opt label=expert) or consequence (each candidate's simulated outcome, from "
+                            "--guard-opt label=rollout)")
         t.add_argument("--rounds", type=int, default=1, help="ReST rounds behind the data, for the card (default 1)")
         t.add_argument("--seed", type=int, default=0)
         t.add_argument("--epochs", type=int, default=30)
@@ -67,11 +71,12 @@ def _train(args: argparse.Namespace) -> int:
         raise UsageError(f"--lr {args.lr} must be > 0 and --value-weight {args.value_weight} >= 0")
     cfg = TrainConfig(seed=args.seed, epochs=args.epochs, heldout=args.heldout, lr=args.lr, width=args.width,
                       value_weight=args.value_weight)
-    meta = fit_from_dumps(dump_sources(args.data, args.records), Path(args.out), cfg, rounds=args.rounds, vocab_size=args.vocab)
+    meta = fit_from_dumps(dump_sources(args.data, args.records), Path(args.out), cfg, rounds=args.rounds,
+                          vocab_size=args.vocab, label=args.label)
     te = meta["card"]["heldout"]
     acc = "n/a" if te["pairwise_accuracy"] is None else f"{te['pairwise_accuracy']:.3f}"
     top1 = "n/a" if te["top1_accuracy"] is None else f"{te['top1_accuracy']:.3f}"
     print(f"verifier: {meta['card']['train']['queries']} training queries, {te['queries']} held out "
-          f"({te['episodes']} episodes): pairwise accuracy {acc}, pick = nearest {top1} (chance "
+          f"({te['episodes']} episodes, label {args.label}): pairwise accuracy {acc}, pick = best {top1} (chance "
           f"{te['top1_chance'] or 0:.3f}) -> {args.out}", file=sys.stderr)
     return 0

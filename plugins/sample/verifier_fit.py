@@ -13,9 +13,9 @@ from harness.plugins.sample.verifier_train import TrainConfig, train_verifier
 
 
 def fit_from_dumps(sources: list[DumpSource], out: Path, cfg: TrainConfig = TrainConfig(), *, rounds: int = 1,
-                   vocab_size: int = 512) -> dict[str, Any]:
+                   vocab_size: int = 512, label: str = "expert") -> dict[str, Any]:
     """Train on every kept query of `sources`, write `out` and its card beside it; returns the declaration."""
-    data, stats, digest = read_queries(sources)
+    data, stats, digest = read_queries(sources, label)
     spec = InputSpec(image_size=int(data.images.shape[2]), cameras=CAMERAS, proprio_dim=int(data.proprio.shape[1]),
                      chunk_len=int(data.candidates.shape[2]), action_dim=int(data.candidates.shape[3]),
                      vocab_size=vocab_size)
