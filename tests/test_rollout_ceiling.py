@@ -191,3 +191,15 @@ def test_the_consequence_label_ranks_a_simulated_success_over_the_failures_and_n
     assert not pairs[[i for i in range(len(data)) if i not in first]].any()  # one simulated candidate: no pair
     with pytest.raises(UsageError, match="label=expert"):
         read_queries([DumpSource(tmp_path / "dump", ())], "expert")
+
+
+def test_the_cards_chance_counts_every_candidate_that_ties_for_best():
+    from harness.plugins.sample.verifier_train import Queries, ranking_metrics
+
+    n, k = 2, 4
+    distances = np.array([[0.0, 1.0, 0.0, 1.0], [1.0, 1.0, 0.0, 1.0]])  # two successes of four; one of four
+    q = Queries(np.zeros((n, 2, 8, 8, 3), np.uint8), np.zeros((n, 8), np.float32), ["x"] * n,
+                np.zeros((n, k, 2, 7), np.float32), distances, np.ones((n, k), bool), np.full(n, np.nan), ["a", "b"])
+    scores = np.array([[0.0, 1.0, 0.5, 0.2], [0.0, 0.1, 0.9, 0.2]])  # picks a failure, then the success
+    m = ranking_metrics(scores, q)
+    assert m["top1_chance"] == pytest.approx((2 / 4 + 1 / 4) / 2) and m["top1_accuracy"] == pytest.approx(0.5)

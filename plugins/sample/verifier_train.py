@@ -203,7 +203,10 @@ def ranking_metrics(scores: np.ndarray, q: Queries) -> dict[str, Any]:
         "queries": len(q), "pairs": n_pairs,
         "pairwise_accuracy": right / n_pairs if n_pairs else None,
         "top1_accuracy": float(np.mean(pick[ranked] <= best[ranked] + TIE)) if ranked.any() else None,
-        "top1_chance": float(np.mean(1.0 / k[ranked])) if ranked.any() else None,
+        # the share of a query's candidates that are best: 1/K for distances, more where several tie for best
+        # (several candidates whose simulations succeed)
+        "top1_chance": float(np.mean((d <= best[:, None] + TIE).sum(axis=1)[ranked] / k[ranked]))
+        if ranked.any() else None,
         "distance_to_expert": {
             "verifier_pick": float(pick.mean()),
             "first_candidate": float(d[:, 0].mean()),
