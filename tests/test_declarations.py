@@ -65,7 +65,7 @@ def test_list_shows_reachability_for_the_chosen_backbone():
         assert rows[name].endswith("; reaches scripted]"), rows[name]
     assert "[reads sim]" in rows["scripted"]
     # a guard privileged only with some parameters says which; one that never is says nothing
-    assert rows["sample"].endswith("[privileged with selector=expert, selector=rollout or label=expert]"), rows["sample"]
+    assert rows["sample"].endswith("[privileged with selector=expert, selector=rollout, label=expert or label=rollout]"), rows["sample"]
     assert "privileged" not in rows["identity"]
     wrist = run_cli("list", *PLUGIN, "--backbone", "wrist-only")
     rows = {line.split()[0]: line for line in wrist.stdout.splitlines() if line.startswith("  ")}
