@@ -273,3 +273,26 @@ def test_training_and_the_rest_loop_refuse_bad_input_in_one_line(tmp_path):
     assert done.returncode == 2 and done.stderr.strip().splitlines() == [
         "verifier_rest.sh: --init is set by the loop (fresh placements, round seeds, the sample guard); drop it"]
     assert not (out / "round-0.run").exists()
+
+
+def test_the_rest_loop_labels_by_consequence_when_asked(tmp_path):
+    import os
+    import subprocess
+
+    from harness.plugins.sample.dump import read_episodes
+    from tests.conftest import REPO
+
+    out = tmp_path / "rest"
+    env = dict(os.environ, LABEL="consequence", ROLLOUTS="2", ROUNDS="1", FRESH="2", K="2", MAX_STEPS="16",
+               FIRST="random", RCRM_HARNESS=str(REPO / ".venv" / "bin" / "rcrm-harness"))
+    done = subprocess.run(["bash", str(REPO / "scripts" / "verifier_rest.sh"), str(out), "--suite", "spatial",
+                           "--tasks", "0", "--backbone", "random"], capture_output=True, text=True, timeout=600,
+                          env=env)
+    episodes = read_episodes(out / "round-0.run" / "dump", [out / "round-0.run" / "records.jsonl"])
+    assert len(episodes) == 2 and all(e["meta"]["selector"] == "random" for e in episodes)
+    assert all(np.array_equal(e["consequence"][0], [0, 0]) for e in episodes)  # simulated: nothing succeeds in 16
+    # training read the consequence label: it found labels, and no pair among outcomes that all failed
+    assert done.returncode == 1 and "no preference pairs" in done.stderr and "same simulated outcome" in done.stderr
+    bad = subprocess.run(["bash", str(REPO / "scripts" / "verifier_rest.sh"), str(tmp_path / "bad")],
+                         capture_output=True, text=True, timeout=60, env=dict(env, LABEL="distance"))
+    assert bad.returncode == 2 and bad.stderr.strip() == "verifier_rest.sh: LABEL=distance: choose expert or consequence"

@@ -237,7 +237,8 @@ def train_verifier(data: Queries, spec: InputSpec, cfg: TrainConfig = TrainConfi
     tr_idx, te_idx = split_by_episode(data.episodes, cfg.heldout, cfg.seed)
     train, test = data.subset(tr_idx), data.subset(te_idx)
     if not preference_pairs(train.distances, train.valid).any():
-        raise ValueError("no preference pairs in the training episodes (every candidate equally far from the expert)")
+        raise ValueError("no preference pairs in the training episodes (the label ranks every candidate of a query "
+                         "equal: equally far from the expert, or the same simulated outcome)")
     start = time.perf_counter()
     with deterministic_torch(cfg.seed):
         net = build_network(spec, cfg.width)
