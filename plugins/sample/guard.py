@@ -23,6 +23,7 @@ from harness.errors import UsageError
 from harness.interfaces.guard import Guard, Requery
 from harness.plugins.sample.dump import EpisodeDump
 from harness.plugins.sample.proposals import PROPOSALS, propose, spread
+from harness.plugins.sample.rollout import Simulator, consequences
 from harness.plugins.sample.selectors import SELECTORS, QueryContext, SelectorOptions, chunk_distances
 from harness.interfaces.params import param
 from harness.infra.rng import keyed_generator
@@ -55,7 +56,7 @@ class SampleParams:
                       "(training data of a verifier); empty: none")
 
 
-def _uses_expert(params: SampleParams) -> bool:
+def _reads_simulator(params: SampleParams) -> bool:
     """Whether the guard reads the simulator: a privileged selector, or any label (the expert's, the simulator's)."""
     return SELECTORS[params.selector].privileged or params.label != "none"
 
@@ -73,7 +74,7 @@ class SampleGuard(Guard):
 
     @classmethod
     def declares_privileged(cls, params: SampleParams) -> bool:
-        return _uses_expert(params)
+        return _reads_simulator(params)
 
     @classmethod
     def check_params(cls, params: SampleParams, calibration: str | None) -> None:
@@ -105,11 +106,11 @@ class SampleGuard(Guard):
         label = f"{cls.name}:{params.selector}:k{params.k}:{params.proposal}"
         if params.proposal != "policy":
             label += f":sigma{params.sigma:g}"
-        return label + (":privileged" if _uses_expert(params) else "")
+        return label + (":privileged" if _reads_simulator(params) else "")
 
     def __init__(self, params: SampleParams) -> None:
         super().__init__(params)
-        self.privileged = _uses_expert(params)
+        self.privileged = _reads_simulator(params)
         self.expert = None
         self.selector = None
         self.cameras: tuple[str, ...] = ()
@@ -132,8 +133,6 @@ class SampleGuard(Guard):
                                                                              expert=self.expert,
                                                                              budget=self.params.rollouts))
         if self.params.label == "rollout":
-            from harness.plugins.sample.rollout import Simulator
-
             self.simulator = Simulator(self.params.rollouts)
         if self.params.dump or getattr(self.selector, "needs_images", True):
             self.cameras = CAMERAS
@@ -172,8 +171,6 @@ class SampleGuard(Guard):
         distances = None if label is None else chunk_distances(candidates, label)
         consequence = None
         if self.simulator is not None and not self.simulator.spent:
-            from harness.plugins.sample.rollout import consequences
-
             consequence = consequences(self.simulator, candidates, obs)
             decision["consequence"] = [None if np.isnan(c) else int(c) for c in consequence]
         ctx = QueryContext(images=dict(obs.images), proprio=np.asarray(obs.proprio), instruction=self.instruction,
